@@ -1,0 +1,1 @@
+"""Polishing-force control: controllers, setpoints, metrics, bag tools (ROS-free cores and nodes)."""

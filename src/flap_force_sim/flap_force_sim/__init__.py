@@ -1,0 +1,1 @@
+"""Pneumatic flap-wheel polishing-force plant (ROS-free physics core, simulator, DAQ bridge)."""
