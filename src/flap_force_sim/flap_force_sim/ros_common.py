@@ -1,0 +1,248 @@
+"""ROS 2 plumbing shared by every flap-force node: parameter declarations, QoS, diagnostics, main().
+
+The algorithms stay ROS-free (plant, contact model, controllers, setpoints, metrics); this module is the
+thin layer the nodes of both packages use to turn their frozen-dataclass configurations into declared,
+described and range-checked ROS parameters, and to refuse a bad runtime change with the core's reason.
+It lives in ``flap_force_sim`` because ``flap_force_control`` depends on that package and not the reverse.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException
+from rclpy.parameter import Parameter
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy)
+
+#: Sensor and command streams (force, pressure, valve command, controller state): keep last, best
+#: effort, like ``qos_profile_sensor_data``. A late sample is worthless; a retransmission only adds lag.
+SENSOR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=5,
+                        reliability=QoSReliabilityPolicy.BEST_EFFORT,
+                        durability=QoSDurabilityPolicy.VOLATILE)
+#: Setpoints: reliable and transient local, so a controller that starts late still gets the last one.
+SETPOINT_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=QoSReliabilityPolicy.RELIABLE,
+                          durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+#: Metrics: reliable, volatile.
+METRICS_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=QoSReliabilityPolicy.RELIABLE,
+                         durability=QoSDurabilityPolicy.VOLATILE)
+#: /diagnostics as diagnostic_updater publishes it (reliable, volatile, depth 10).
+DIAGNOSTICS_QOS = METRICS_QOS
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One ROS parameter: name, default, description with unit, allowed range.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name (dots group, e.g. ``afsmc.c1``).
+    default : bool, int, float, str or list
+        Default value; its Python type fixes the parameter type.
+    description : str
+        What the parameter does.
+    unit : str
+        Unit in brackets in the descriptor, ``'-'`` for dimensionless, ``''`` for none.
+    min, max : float, optional
+        Inclusive range, enforced by rclpy (``out of range``) for numbers.
+    read_only : bool
+        True where a change at run time makes no sense (topic names, rates fixed at start-up).
+    choices : tuple of str, optional
+        Allowed values of a string parameter (checked by :func:`check_choices`).
+    field : str, optional
+        Name of the configuration dataclass field this parameter maps to (defaults to the last part
+        of ``name``).
+    """
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ''
+    min: float | None = None
+    max: float | None = None
+    read_only: bool = False
+    choices: tuple[str, ...] | None = None
+    field: str | None = None
+
+    @property
+    def field_name(self) -> str:
+        return self.field or self.name.rsplit('.', 1)[-1]
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ``ParameterDescriptor`` with description, unit and range."""
+        text = self.description
+        if self.unit:
+            text += f' [{self.unit}]'
+        if self.choices:
+            text += ' One of: ' + ', '.join(self.choices) + '.'
+        desc = ParameterDescriptor(description=text, read_only=self.read_only)
+        if self.min is not None or self.max is not None:
+            lo = -sys.float_info.max if self.min is None else self.min
+            hi = sys.float_info.max if self.max is None else self.max
+            if isinstance(self.default, bool):
+                pass
+            elif isinstance(self.default, int):
+                lo_i = -(2 ** 62) if self.min is None else int(self.min)
+                hi_i = 2 ** 62 if self.max is None else int(self.max)
+                desc.integer_range = [IntegerRange(from_value=lo_i, to_value=hi_i, step=0)]
+            elif isinstance(self.default, float):
+                desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                                to_value=float(hi), step=0.0)]
+            desc.additional_constraints = f'range [{self.min}, {self.max}]'
+        return desc
+
+
+def declare(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
+    """Declare every spec on ``node``; return ``{name: value}`` (overrides from the command line or
+    ``parameter_overrides`` already applied). Raises ValueError naming a bad start-up value."""
+    values = {}
+    for spec in specs:
+        param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        value = param.value
+        reason = check_value(spec, value)
+        if reason:
+            raise ValueError(f'parameter {spec.name}: {reason}')
+        values[spec.name] = value
+    return values
+
+
+def check_value(spec: ParamSpec, value) -> str | None:
+    """Reason why ``value`` is not acceptable for ``spec`` (type, finiteness, range, choices), or None."""
+    if isinstance(spec.default, bool):
+        if not isinstance(value, bool):
+            return f'expected a bool, got {value!r}'
+        return None
+    if isinstance(spec.default, (int, float)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f'expected a number, got {value!r}'
+        if isinstance(value, float) and not math.isfinite(value):
+            return f'must be finite, got {value!r}'
+        if spec.min is not None and value < spec.min:
+            return f'{value} is below the minimum {spec.min}'
+        if spec.max is not None and value > spec.max:
+            return f'{value} is above the maximum {spec.max}'
+        return None
+    if spec.choices is not None and value not in spec.choices:
+        return f'{value!r} is not one of {", ".join(spec.choices)}'
+    return None
+
+
+def changed_values(specs_by_name: Mapping[str, ParamSpec],
+                   params: Sequence[Parameter]) -> tuple[dict[str, Any], str | None]:
+    """Convert a set-parameters request into ``{name: value}`` and a first refusal reason, if any."""
+    out = {}
+    for p in params:
+        spec = specs_by_name.get(p.name)
+        if spec is None:
+            continue
+        value = p.value
+        if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        reason = check_value(spec, value)
+        if reason:
+            return out, f'{p.name}: {reason}'
+        out[p.name] = value
+    return out, None
+
+
+def config_from_values(config_cls, values: Mapping[str, Any], specs: Iterable[ParamSpec],
+                       base=None, **extra):
+    """Build a frozen dataclass config from parameter values (``field`` of each spec), raising the
+    dataclass's ValueError when the combination is invalid."""
+    kwargs = {}
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    for spec in specs:
+        if spec.name in values and spec.field_name in names:
+            value = values[spec.name]
+            if isinstance(value, list):
+                value = tuple(value)
+            kwargs[spec.field_name] = value
+    kwargs.update(extra)
+    if base is not None:
+        return dataclasses.replace(base, **kwargs)
+    return config_cls(**kwargs)
+
+
+def result(reason: str | None) -> SetParametersResult:
+    """``SetParametersResult`` that succeeds when ``reason`` is None and otherwise refuses with it."""
+    if reason:
+        return SetParametersResult(successful=False, reason=reason)
+    return SetParametersResult(successful=True)
+
+
+def status(name: str, level: int, message: str, hardware_id: str = '',
+           values: Mapping[str, Any] | None = None) -> DiagnosticStatus:
+    """A ``DiagnosticStatus`` (level: DiagnosticStatus.OK/WARN/ERROR/STALE as bytes or int)."""
+    st = DiagnosticStatus()
+    st.level = level if isinstance(level, bytes) else bytes([int(level)])
+    st.name = name
+    st.message = message
+    st.hardware_id = hardware_id
+    for k, v in (values or {}).items():
+        st.values.append(KeyValue(key=str(k), value=_fmt(v)))
+    return st
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return str(v)
+
+
+def diagnostic_array(node, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:
+    """A ``DiagnosticArray`` stamped with ``node``'s clock."""
+    arr = DiagnosticArray()
+    arr.header.stamp = node.get_clock().now().to_msg()
+    arr.status = list(statuses)
+    return arr
+
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+
+def stamp_to_sec(stamp) -> float:
+    """``builtin_interfaces/Time`` to seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> int:
+    """Jazzy ``main()`` body: init, build the node, spin, exit quietly on Ctrl-C or external shutdown.
+
+    A node that refuses its start-up parameters (ValueError) is reported in one line and exits 2.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        if executor_factory is None:
+            rclpy.spin(node)
+        else:
+            executor = executor_factory()
+            executor.add_node(node)
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
