@@ -24,6 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'metrics = flap_force_control.metrics_node:main',
         ],
     },
 )

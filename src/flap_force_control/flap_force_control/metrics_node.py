@@ -1,0 +1,198 @@
+"""``metrics`` node: windowed force-tracking quality, published as TrackingMetrics and /diagnostics.
+
+A thin wrapper over :class:`flap_force_control.metrics.WindowedMetrics`, the same code the offline tools
+(``reproduce_paper``, ``analyze_bag``) use, so live and offline figures agree.
+
+Samples come from ``controller_state`` (reference, measured force, command before and after limiting, one
+sample per control period) when ``source`` is ``controller_state`` (default). With ``source`` = ``force``
+they come from the ``force`` stream, with ``force_setpoint`` held onto each force stamp and the latest
+``valve_command`` (the way a controller sees them): use this with a controller that publishes no state.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray
+from flap_force_msgs.msg import ControllerState, ForceSetpoint, TrackingMetrics, ValveCommand
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+
+from flap_force_sim import ros_common as rc
+from flap_force_sim.ros_common import ParamSpec
+
+from .metrics import WindowedMetrics
+
+SPECS = [
+    ParamSpec('source', 'controller_state', 'Where samples come from.', choices=(
+        'controller_state', 'force'), read_only=True),
+    ParamSpec('window', 2.0, 'Length of the sliding window.', 's', 0.05, 600.0),
+    ParamSpec('publish_period', 0.5, 'Period of the metrics and /diagnostics output.', 's', 0.01, 60.0),
+    ParamSpec('hf_cutoff', 10.0, 'Corner of the high-pass filter for the chattering RMS.', 'Hz', 0.1,
+              1000.0),
+    ParamSpec('mean_abs_error_warn', 2.0, 'Mean |e| over the window above which /diagnostics warns.',
+              'N', 0.0, 1000.0),
+    ParamSpec('mean_abs_error_error', 10.0, 'Mean |e| over the window above which /diagnostics reports '
+              'ERROR.', 'N', 0.0, 1000.0),
+    ParamSpec('chattering_tv_warn', 500.0, 'Valve-command total variation per second above which '
+              '/diagnostics warns.', 'V/s', 0.0, 1e6),
+    ParamSpec('saturation_warn', 0.2, 'Share of limited commands above which /diagnostics warns.', '-',
+              0.0, 1.0),
+    ParamSpec('min_samples', 10, 'Fewest samples in the window for a published figure.', '-', 2, 10**7),
+]
+SPECS_BY_NAME = {s.name: s for s in SPECS}
+
+
+def check_thresholds(values) -> str | None:
+    """Cross-field rule: the ERROR threshold of the mean error must not be below the WARN one."""
+    if values['mean_abs_error_error'] < values['mean_abs_error_warn']:
+        return (f"mean_abs_error_error ({values['mean_abs_error_error']} N) must be >= "
+                f"mean_abs_error_warn ({values['mean_abs_error_warn']} N)")
+    return None
+
+
+class MetricsNode(Node):
+    """Sliding-window tracking metrics of the force loop."""
+
+    def __init__(self, **kwargs):
+        super().__init__('metrics', **kwargs)
+        self.values = rc.declare(self, SPECS)
+        reason = check_thresholds(self.values)
+        if reason:
+            raise ValueError(reason)
+        self.window = self._make_window(self.values)
+        self.safe_state_events = 0
+        self._in_safe_state = False
+        self._last_sample_t = -math.inf
+        self._setpoint = None
+        self._command = (math.nan, False)
+        self.last_result = None
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+
+        self.pub = self.create_publisher(TrackingMetrics, 'metrics', rc.METRICS_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
+        if self.values['source'] == 'controller_state':
+            self.create_subscription(ControllerState, 'controller_state', self._on_state,
+                                     rc.SENSOR_QOS)
+        else:
+            self.create_subscription(WrenchStamped, 'force', self._on_force, rc.SENSOR_QOS)
+            self.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint,
+                                     rc.SETPOINT_QOS)
+            self.create_subscription(ValveCommand, 'valve_command', self._on_command, rc.SENSOR_QOS)
+        self.timer = self.create_timer(self.values['publish_period'], self._publish)
+
+    # parameters ------------------------------------------------------------------------------
+    def _make_window(self, values) -> WindowedMetrics:
+        return WindowedMetrics(values['window'], hf_cutoff_hz=values['hf_cutoff'])
+
+    def _on_set(self, params):
+        changed, reason = rc.changed_values(SPECS_BY_NAME, params)
+        if reason:
+            return rc.result(reason)
+        candidate = {**self.values, **changed}
+        reason = check_thresholds(candidate)
+        if reason is None:
+            try:
+                self._make_window(candidate)
+            except ValueError as exc:
+                reason = str(exc)
+        return rc.result(reason)
+
+    def _post_set(self, params):
+        changed, _ = rc.changed_values(SPECS_BY_NAME, params)
+        old = dict(self.values)
+        self.values.update(changed)
+        if (self.values['window'], self.values['hf_cutoff']) != (old['window'], old['hf_cutoff']):
+            self.window = self._make_window(self.values)
+        if self.values['publish_period'] != old['publish_period']:
+            self.timer.cancel()
+            self.destroy_timer(self.timer)
+            self.timer = self.create_timer(self.values['publish_period'], self._publish)
+
+    # inputs ----------------------------------------------------------------------------------
+    def _add(self, t, r, y, u, limited, safe):
+        if safe and not self._in_safe_state:
+            self.safe_state_events += 1
+        self._in_safe_state = safe
+        if t < self._last_sample_t or not all(math.isfinite(v) for v in (t, r, y)):
+            return  # out-of-order or faulty sample: the controller's diagnostics report faults
+        self._last_sample_t = t
+        self.window.add(t, r, y, u if math.isfinite(u) else None, limited)
+
+    def _on_state(self, msg: ControllerState):
+        self._add(rc.stamp_to_sec(msg.header.stamp), msg.reference, msg.measured, msg.command,
+                  msg.command != msg.command_raw, msg.safe_state)
+
+    def _on_setpoint(self, msg: ForceSetpoint):
+        self._setpoint = msg.force
+
+    def _on_command(self, msg: ValveCommand):
+        self._command = (msg.voltage, msg.limited)
+        if msg.safe_state and not self._in_safe_state:
+            self.safe_state_events += 1
+        self._in_safe_state = msg.safe_state
+
+    def _on_force(self, msg: WrenchStamped):
+        if self._setpoint is None:
+            return
+        u, limited = self._command
+        t = rc.stamp_to_sec(msg.header.stamp)
+        y = msg.wrench.force.z
+        if t >= self._last_sample_t and math.isfinite(y):
+            self._last_sample_t = t
+            self.window.add(t, self._setpoint, y, u if math.isfinite(u) else None, limited)
+
+    # output ----------------------------------------------------------------------------------
+    def _publish(self):
+        res = self.window.compute() if len(self.window) >= self.values['min_samples'] else None
+        self.last_result = res
+        values = {'samples': 0 if res is None else res.samples,
+                  'safe_state_events': self.safe_state_events, 'source': self.values['source']}
+        if res is None:
+            level, message = rc.STALE, 'waiting for samples'
+        else:
+            msg = TrackingMetrics()
+            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.window = self.values['window']
+            msg.samples = res.samples
+            msg.mean_abs_error = res.mean_abs_error
+            msg.rms_error = res.rms_error
+            msg.max_abs_error = res.max_abs_error
+            msg.chattering_tv = res.chattering_tv
+            msg.chattering_hf_rms = res.chattering_hf_rms
+            msg.saturation_fraction = res.saturation_fraction
+            self.pub.publish(msg)
+            values.update(res.to_dict())
+            level, message = self._grade(res)
+        self.diag_pub.publish(rc.diagnostic_array(self, [
+            rc.status(f'{self.get_name()}: force tracking', level, message,
+                      hardware_id=self.get_namespace(), values=values)]))
+
+    def _grade(self, res):
+        v = self.values
+        problems = []
+        level = rc.OK
+        if res.mean_abs_error > v['mean_abs_error_error']:
+            level = rc.ERROR
+            problems.append(f'mean |e| {res.mean_abs_error:.2f} N > {v["mean_abs_error_error"]} N')
+        elif res.mean_abs_error > v['mean_abs_error_warn']:
+            level = rc.WARN
+            problems.append(f'mean |e| {res.mean_abs_error:.2f} N > {v["mean_abs_error_warn"]} N')
+        if math.isfinite(res.chattering_tv) and res.chattering_tv > v['chattering_tv_warn']:
+            level = max(level, rc.WARN)
+            problems.append(f'chattering {res.chattering_tv:.0f} V/s > {v["chattering_tv_warn"]} V/s')
+        if math.isfinite(res.saturation_fraction) and res.saturation_fraction > v['saturation_warn']:
+            level = max(level, rc.WARN)
+            problems.append(f'saturated {100 * res.saturation_fraction:.0f} % of the window')
+        if not problems:
+            return level, f'mean |e| {res.mean_abs_error:.3f} N over {v["window"]} s'
+        return level, '; '.join(problems)
+
+
+def main(args=None):
+    sys.exit(rc.run(lambda: MetricsNode(), args=args))
+
+
+if __name__ == '__main__':
+    main()

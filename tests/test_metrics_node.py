@@ -1,0 +1,126 @@
+"""metrics node: the same figures as the ROS-free core, thresholds on /diagnostics, refusals."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import ros_helpers
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def setup(ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from flap_force_msgs.msg import ControllerState, TrackingMetrics
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from flap_force_control.metrics_node import MetricsNode
+    from flap_force_sim import ros_common as rc
+
+    node = MetricsNode(context=ros_context, parameter_overrides=[
+        Parameter('window', value=10.0), Parameter('publish_period', value=0.05),
+        Parameter('mean_abs_error_warn', value=0.4)])
+    peer = Node('metrics_test_peer', context=ros_context)
+    got = {'metrics': [], 'diag': []}
+    peer.create_subscription(TrackingMetrics, 'metrics', got['metrics'].append, rc.METRICS_QOS)
+    peer.create_subscription(DiagnosticArray, '/diagnostics', got['diag'].append, rc.DIAGNOSTICS_QOS)
+    pub = peer.create_publisher(ControllerState, 'controller_state', rc.SENSOR_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(peer)
+    yield node, peer, pub, ex, got
+    ex.shutdown()
+    node.destroy_node()
+    peer.destroy_node()
+
+
+def _state(t, r, y, u, u_raw, safe=False):
+    from flap_force_msgs.msg import ControllerState
+    m = ControllerState()
+    m.header.stamp.sec = int(t)
+    m.header.stamp.nanosec = int(round((t - int(t)) * 1e9))
+    m.controller = 'afsmc'
+    m.reference, m.measured, m.command, m.command_raw = r, y, u, u_raw
+    m.error = y - r
+    m.safe_state = safe
+    return m
+
+
+def test_metrics_match_core_and_warn(setup):
+    from flap_force_control.metrics import tracking_metrics
+
+    node, peer, pub, ex, got = setup
+    assert ros_helpers.spin_until(ex, lambda: pub.get_subscription_count() > 0, 5)
+    t = 100.0 + np.arange(400) * 1e-3
+    r = np.full_like(t, 60.0)
+    y = 60.0 + 0.5 * np.sin(2 * np.pi * 5 * t)  # known error: mean |e| = 0.5 * 2/pi
+    u = 5.0 + 0.1 * np.sign(np.sin(2 * np.pi * 50 * t))
+    u_raw = u.copy()
+    u_raw[:40] = 11.0  # first 10 % limited
+    u[:40] = 10.0
+    for k in range(t.size):  # one at a time: best effort keeps only the last 5 samples
+        pub.publish(_state(t[k], r[k], y[k], u[k], u_raw[k]))
+        assert ros_helpers.spin_until(ex, lambda: len(node.window) == k + 1, 2), k
+    assert ros_helpers.spin_until(ex, lambda: node.last_result is not None
+                                  and node.last_result.samples == t.size, 10)
+    expected = tracking_metrics(t, r, y, u, u != u_raw)
+    res = node.last_result
+    np.testing.assert_allclose(res.mean_abs_error, expected.mean_abs_error, rtol=1e-12)
+    np.testing.assert_allclose(res.mean_abs_error, 0.5 * 2 / math.pi, rtol=0.02)
+    np.testing.assert_allclose(res.chattering_tv, expected.chattering_tv, rtol=1e-12)
+    np.testing.assert_allclose(res.saturation_fraction, 0.1, rtol=1e-12)
+    assert ros_helpers.spin_until(ex, lambda: any(
+        abs(m.mean_abs_error - expected.mean_abs_error) < 1e-9 for m in got['metrics']), 5)
+    # mean |e| 0.32 N is below the 0.4 N warning: the status is OK and says the figure
+    ok = [s for a in got['diag'] for s in a.status if 'force tracking' in s.name]
+    assert ok and ok[-1].level == b'\x00', ok[-1] if ok else got['diag']
+
+
+def test_threshold_warns_and_safe_state_is_counted(setup):
+    from rclpy.parameter import Parameter
+
+    node, peer, pub, ex, got = setup
+    assert ros_helpers.spin_until(ex, lambda: pub.get_subscription_count() > 0, 5)
+    node.set_parameters([Parameter('mean_abs_error_warn', value=0.1)])
+    for k in range(200):
+        pub.publish(_state(50 + k * 1e-3, 60.0, 59.0, 5.0, 5.0, safe=100 <= k < 150))
+        assert ros_helpers.spin_until(ex, lambda: len(node.window) == k + 1, 2), k
+
+    def warned():
+        return any(s.level == b'\x01' and 'mean |e| 1.00 N' in s.message
+                   for a in got['diag'] for s in a.status)
+    assert ros_helpers.spin_until(ex, warned, 10), [s.message for a in got['diag'] for s in a.status]
+    assert node.safe_state_events == 1
+
+
+def test_bad_parameters_are_refused_with_reason(setup):
+    from rclpy.parameter import Parameter
+
+    node, peer, pub, ex, got = setup
+    res = node.set_parameters([Parameter('mean_abs_error_error', value=0.1)])[0]
+    assert not res.successful and 'must be >= mean_abs_error_warn' in res.reason
+    assert node.get_parameter('mean_abs_error_error').value == 10.0
+    res = node.set_parameters([Parameter('window', value=-1.0)])[0]
+    assert not res.successful
+    assert node.window.window_s == 10.0
+    res = node.set_parameters([Parameter('window', value=3.0)])[0]
+    assert res.successful and node.window.window_s == 3.0
+    # the node still publishes after the refusals
+    n = len(got['diag'])
+    assert ros_helpers.spin_until(ex, lambda: len(got['diag']) > n + 2, 5)
+
+
+def test_installed_executable_runs_and_stops_cleanly(domain_id):
+    import signal
+    import time
+    proc = ros_helpers.start('flap_force_control', 'metrics', domain_id)
+    time.sleep(2.0)
+    assert proc.poll() is None, proc.stdout.read()
+    out = ros_helpers.stop(proc, signal.SIGINT)
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out
