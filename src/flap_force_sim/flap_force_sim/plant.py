@@ -1,0 +1,831 @@
+"""Pneumatic servo plant of the flap-wheel polishing spindle: model, RK4 integrator, batch.
+
+ROS-free, numpy only. SI units throughout (m, s, N, Pa, kg, V).
+
+State of one plant (``nx = 6``, order of :data:`STATE_NAMES`)::
+
+    x = [S_v, P3, l_x, v, z, F_s]
+
+``S_v`` signed effective valve area [m^2] (> 0 supply -> chamber, < 0 chamber -> exhaust),
+``P3`` chamber pressure, absolute [Pa], ``l_x`` slide position [m] (+ toward the
+workpiece), ``v`` slide velocity [m/s], ``z`` LuGre bristle deflection [m], ``F_s``
+anti-alias-filtered sensor force [N].
+
+Equations (paper Eqs 12-16 as reconstructed in the project's paper notes; docs/physics.md)::
+
+    valve      dS_v/dt = (S_cmd(U) - S_v) / tau_v,
+               S_cmd = A_max (U - U_h)/(U_max - U_h)   U > U_h
+                     = A_max (U - U_d)/(U_d - U_min)   U < U_d,   0 in the dead band
+    flow       m_in  = delta_f max(S_v, 0)  P_s tau_s(P3/P_s) / sqrt(T)     (intake)
+               m_out = delta_f max(-S_v, 0) P3  tau_s(P1/P3)  / sqrt(T)     (exhaust, up = P3)
+    chamber    dP3/dt = n R T (m_in - m_out - rho1 (P3 - P1)) / V - n P3 S_q v / V,
+               V = V_w + S_q l_x
+    contact    d = l_x - (l_surface + w(t) + wear(t)),
+               F_c = max(0, C_z(R_jq) d^1.5 + 2 zeta sqrt(k(d) m) d_dot)  for d > 0, else 0
+    friction   dz/dt = v - sigma0 |v| z / g(v),   g(v) = F_c + (F_s - F_c) exp(-(v/v_s)^2),
+               F_f = sigma0 z + sigma1 dz/dt + sigma2 v                     (LuGre)
+    slide      m dv/dt = S_q (P3 - P1) - F_f - F_c + m g cos(A) - (F_r0 + k_r l_x) + F_stop
+    sensor     dF_s/dt = (F_c + m_t (dv/dt - g cos A) - F_s) / tau_aa,
+               sample_k = F_s(t_k) + bias + N(0, sigma^2) at t_k = k / f_s
+
+The contact law (``C_z`` and the damping ``2 zeta sqrt(k m)``) comes from
+:class:`~flap_force_sim.contact.ContactModel`: ``C_z`` is its ``force_coefficient`` and the
+damped force is the formula of its ``damped_force`` written out inline for speed (a test
+checks the two agree).
+
+Integration: classical fixed-step RK4 with sub-steps of at most ``dt_sim`` inside each
+``step(u, dt)`` (zero-order hold on the command), split at the sensor sample instants.
+A single plant runs on a scalar fast path (plain Python floats, no numpy per sub-step);
+a batch of N plants runs the same equations vectorised over (6, N) arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from .contact import ContactModel
+from .flow import R_LAMINAR, critical_ratio, flow_constants
+from .params import PlantParams
+
+__all__ = [
+    "PneumaticPlant",
+    "Measurement",
+    "STATE_NAMES",
+    "NX",
+    "valve_area_command",
+    "effective_command",
+]
+
+#: Names of the state components, in order.
+STATE_NAMES = ("valve_area", "pressure", "position", "velocity", "bristle", "sensor_filter")
+#: Number of states per plant.
+NX = len(STATE_NAMES)
+#: Highest slide speed the RK4 step is checked against for the stiff LuGre bristle [m/s].
+V_DESIGN = 2.5
+#: Real-axis stability limit of classical RK4 (|lambda h| below it) [-].
+RK4_LIMIT = 2.78
+
+
+class Measurement(NamedTuple):
+    """What the plant's sensors report, one entry per plant (arrays of shape (n,)).
+
+    Attributes
+    ----------
+    force : ndarray
+        Latest force-sensor sample [N] (filtered, biased, noisy), held between samples.
+    pressure : ndarray
+        Latest chamber-pressure sample, absolute [Pa].
+    position : ndarray
+        Slide position l_x [m].
+    velocity : ndarray
+        Slide velocity [m/s].
+    time : float
+        Plant time [s].
+    """
+
+    force: np.ndarray
+    pressure: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    time: float
+
+
+def effective_command(U, params: PlantParams):
+    """Valve command with the dead band removed (Eq 12's ``u_i``).
+
+    ``u_i = U - U_h`` above the band, ``U - U_d`` below it, 0 inside; ``U`` is first
+    clipped to ``[u_min, u_max]``.
+
+    Parameters
+    ----------
+    U : float or array_like
+        Valve voltage [V].
+    params : PlantParams
+
+    Returns
+    -------
+    float or ndarray
+        u_i [V].
+    """
+    U = np.clip(np.asarray(U, dtype=float), params.u_min, params.u_max)
+    out = np.where(U > params.u_deadband_high, U - params.u_deadband_high,
+                   np.where(U < params.u_deadband_low, U - params.u_deadband_low, 0.0))
+    return out[()] if out.ndim == 0 else out
+
+
+def valve_area_command(U, params: PlantParams):
+    """Steady-state signed valve area for a voltage, ``S_cmd(U)`` [m^2].
+
+    Linear from 0 at the dead-band edge to ``+valve_area_max`` at ``u_max`` (supply ->
+    chamber) and to ``-valve_area_max`` at ``u_min`` (chamber -> exhaust).
+
+    Parameters
+    ----------
+    U : float or array_like
+        Valve voltage [V] (clipped to the valve's range).
+    params : PlantParams
+
+    Returns
+    -------
+    float or ndarray
+        Signed area [m^2].
+    """
+    ui = np.asarray(effective_command(U, params), dtype=float)
+    k_in = params.valve_area_max / (params.u_max - params.u_deadband_high)
+    k_ex = params.valve_area_max / (params.u_deadband_low - params.u_min)
+    out = np.where(ui > 0.0, k_in * ui, k_ex * ui)
+    return out[()] if out.ndim == 0 else out
+
+
+class _Coeffs:
+    """Per-plant coefficient arrays (shape (n,)) precomputed from the parameters."""
+
+    def __init__(self, plist: Sequence[PlantParams]):
+        def arr(fn):
+            return np.array([fn(p) for p in plist], dtype=float)
+
+        k = arr(lambda p: p.heat_ratio)
+        R = arr(lambda p: p.gas_constant)
+        self.u_min = arr(lambda p: p.u_min)
+        self.u_max = arr(lambda p: p.u_max)
+        self.u_dl = arr(lambda p: p.u_deadband_low)
+        self.u_dh = arr(lambda p: p.u_deadband_high)
+        self.k_in = arr(lambda p: p.valve_area_max / (p.u_max - p.u_deadband_high))
+        self.k_ex = arr(lambda p: p.valve_area_max / (p.u_deadband_low - p.u_min))
+        self.itv = arr(lambda p: 1.0 / p.valve_tau)
+        self.dsq = arr(lambda p: p.flow_coefficient / math.sqrt(p.temperature))
+        xi = [flow_constants(p.heat_ratio, p.gas_constant) for p in plist]
+        self.xi1 = np.array([a for a, _ in xi])
+        self.xi2 = np.array([b for _, b in xi])
+        self.rc = arr(lambda p: critical_ratio(p.heat_ratio))
+        self.ik = 1.0 / k
+        al = R_LAMINAR ** self.ik
+        self.lam_slope = self.xi2 * np.sqrt(al * al - R_LAMINAR * al) / (1.0 - R_LAMINAR)
+        self.npoly = arr(lambda p: p.polytropic_index)
+        self.nRT = self.npoly * R * arr(lambda p: p.temperature)
+        self.Sq = arr(lambda p: p.piston_area)
+        self.Vw = arr(lambda p: p.dead_volume)
+        self.rho1 = arr(lambda p: p.leak_coefficient)
+        self.P1 = arr(lambda p: p.p_atm)
+        self.m = arr(lambda p: p.mass)
+        self.im = 1.0 / self.m
+        self.grav = arr(lambda p: p.gravity)
+        self.Fc = arr(lambda p: p.friction_coulomb)
+        self.dF = arr(lambda p: p.friction_static - p.friction_coulomb)
+        self.ivs2 = arr(lambda p: 1.0 / p.stribeck_velocity ** 2)
+        self.s0 = arr(lambda p: p.bristle_stiffness)
+        self.s1 = arr(lambda p: p.bristle_damping)
+        self.s2 = arr(lambda p: p.viscous)
+        self.krs = arr(lambda p: p.return_spring_rate)
+        self.Frs0 = arr(lambda p: p.return_spring_preload)
+        self.kst = arr(lambda p: p.stop_stiffness)
+        self.cst = arr(lambda p: p.stop_damping)
+        self.L = arr(lambda p: p.stroke)
+        self.lsurf = arr(lambda p: p.surface_position)
+        self.zeta = arr(lambda p: p.contact.damping_ratio)
+        self.mt = arr(lambda p: p.sensor_tool_mass)
+        self.its = arr(lambda p: 1.0 / p.sensor_tau)
+        self.Psa = arr(lambda p: p.p_supply_ripple)
+        self.ws = arr(lambda p: 2.0 * math.pi * p.p_supply_ripple_freq)
+        self.bias = arr(lambda p: p.sensor_bias)
+        self.noise = arr(lambda p: p.sensor_noise_rms)
+        self.pnoise = arr(lambda p: p.pressure_noise_rms)
+        # runtime-changeable (set through PneumaticPlant's setters)
+        self.Ps0 = arr(lambda p: p.p_supply)
+        self.tilt = arr(lambda p: p.tilt_angle)
+        self.R_jq = arr(lambda p: p.curvature_radius)
+        self.wav_A = arr(lambda p: p.waviness_amplitude)
+        self.wav_w = arr(lambda p: 2.0 * math.pi * p.feed_speed / p.waviness_wavelength)
+        self.wav_phi = np.zeros(len(plist))
+        self.wear_rate = arr(lambda p: p.wear_rate)
+        self.wear_c = np.zeros(len(plist))
+        self.Cz = np.zeros(len(plist))
+        self.cd = np.zeros(len(plist))
+        self.gcos = np.zeros(len(plist))
+        self.Fg = np.zeros(len(plist))
+        self.flags()
+
+    def flags(self):
+        """Recompute derived runtime values and the 'is this term active' flags."""
+        self.gcos = self.grav * np.cos(self.tilt)
+        self.Fg = self.m * self.gcos
+        self.has_ripple = bool(np.any(self.Psa != 0.0))
+        self.has_wav = bool(np.any(self.wav_A != 0.0))
+        self.has_wear = bool(np.any(self.wear_rate != 0.0) or np.any(self.wear_c != 0.0))
+
+    def row(self, i: int) -> dict:
+        """Plain-float coefficients of plant ``i`` (for the scalar fast path)."""
+        out = {}
+        for name, val in vars(self).items():
+            if isinstance(val, np.ndarray):
+                out[name] = float(val[i])
+            else:
+                out[name] = val
+        return out
+
+
+def _orifice_vec(pu, pd, c):
+    """Signed ``P_hi tau_s(P_lo/P_hi)``, positive from ``pu`` to ``pd`` [Pa sqrt(K) s/m]."""
+    hi = np.maximum(pu, pd)
+    lo = np.minimum(pu, pd)
+    r = lo / hi
+    ar = r ** c.ik
+    sub = c.xi2 * np.sqrt(np.maximum(ar * ar - r * ar, 0.0))
+    tau = np.where(r <= c.rc, c.xi1, np.where(r <= R_LAMINAR, sub, c.lam_slope * (1.0 - r)))
+    return np.sign(pu - pd) * hi * tau
+
+
+def _boundary_vec(t, c):
+    """Slide position of first touch ``l_surface + w(t) + wear(t)`` and its rate."""
+    lc = c.lsurf
+    rate = 0.0
+    if c.has_wav:
+        ph = c.wav_w * t + c.wav_phi
+        lc = lc + c.wav_A * np.sin(ph)
+        rate = c.wav_A * c.wav_w * np.cos(ph)
+    if c.has_wear:
+        lc = lc + c.wear_c + c.wear_rate * t
+        rate = rate + c.wear_rate
+    return lc, rate
+
+
+def _contact_vec(t, l, v, c):
+    """Damped contact force (>= 0) and interference ``d`` for arrays of plants."""
+    lc, rate = _boundary_vec(t, c)
+    d = l - lc
+    dp = np.maximum(d, 0.0)
+    sd = np.sqrt(dp)
+    F = np.maximum(c.Cz * dp * sd + c.cd * np.sqrt(sd) * (v - rate), 0.0)
+    return F, d
+
+
+def _deriv_vec(t, X, Scmd, c):
+    """Time derivative of the (6, n) state for a held valve-area command ``Scmd``."""
+    Sv, P, l, v, z, Fs = X
+    Ps = c.Ps0 + c.Psa * np.sin(c.ws * t) if c.has_ripple else c.Ps0
+    Sin = np.maximum(Sv, 0.0)
+    mdot = c.dsq * (Sin * _orifice_vec(Ps, P, c) - (Sin - Sv) * _orifice_vec(P, c.P1, c))
+    mdot -= c.rho1 * (P - c.P1)
+    V = c.Vw + c.Sq * l
+    dP = (c.nRT * mdot - c.npoly * c.Sq * P * v) / V
+    Fc, _ = _contact_vec(t, l, v, c)
+    g = c.Fc + c.dF * np.exp(-(v * v) * c.ivs2)
+    dz = v - c.s0 * np.abs(v) * z / g
+    Ff = c.s0 * z + c.s1 * dz + c.s2 * v
+    pen_lo = np.maximum(-l, 0.0)
+    pen_hi = np.maximum(l - c.L, 0.0)
+    Fst = (np.maximum(c.kst * pen_lo - c.cst * v, 0.0) * (pen_lo > 0.0)
+           - np.maximum(c.kst * pen_hi + c.cst * v, 0.0) * (pen_hi > 0.0))
+    a = (c.Sq * (P - c.P1) - Ff - Fc + c.Fg - (c.Frs0 + c.krs * l) + Fst) * c.im
+    dFs = (Fc + c.mt * (a - c.gcos) - Fs) * c.its
+    return np.stack(((Scmd - Sv) * c.itv, dP, v, a, dz, dFs))
+
+
+def _rk4_vec(X, t, h, nsub, Scmd, c):
+    """Advance the (6, n) state by ``nsub`` RK4 steps of ``h`` from ``t``."""
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for i in range(nsub):
+        ti = t + i * h
+        k1 = _deriv_vec(ti, X, Scmd, c)
+        k2 = _deriv_vec(ti + hh, X + hh * k1, Scmd, c)
+        k3 = _deriv_vec(ti + hh, X + hh * k2, Scmd, c)
+        k4 = _deriv_vec(ti + h, X + h * k3, Scmd, c)
+        X = X + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+    return X
+
+
+def _make_scalar_kernel(q: dict):
+    """Build the scalar RK4 integrator of one plant from its plain-float coefficients.
+
+    Returns ``integrate(x, t, h, nsub, Scmd) -> list`` on a list of 6 floats. The
+    equations are those of :func:`_deriv_vec`, written for Python floats.
+    """
+    itv = q["itv"]; dsq = q["dsq"]; xi1 = q["xi1"]; xi2 = q["xi2"]; rc = q["rc"]
+    ik = q["ik"]; lam = q["lam_slope"]; rl = R_LAMINAR; npoly = q["npoly"]; nRT = q["nRT"]
+    Sq = q["Sq"]; Vw = q["Vw"]; rho1 = q["rho1"]; P1 = q["P1"]; im = q["im"]
+    Fcoul = q["Fc"]; dF = q["dF"]; ivs2 = q["ivs2"]; s0 = q["s0"]; s1 = q["s1"]; s2 = q["s2"]
+    krs = q["krs"]; Frs0 = q["Frs0"]; kst = q["kst"]; cst = q["cst"]; L = q["L"]
+    lsurf = q["lsurf"]; Cz = q["Cz"]; cd = q["cd"]; mt = q["mt"]; its = q["its"]
+    gcos = q["gcos"]; Fg = q["Fg"]; Ps0 = q["Ps0"]; Psa = q["Psa"]; ws = q["ws"]
+    wA = q["wav_A"]; ww = q["wav_w"]; wphi = q["wav_phi"]; wr = q["wear_rate"]
+    wc = q["wear_c"]
+    ripple = Psa != 0.0
+    wav = wA != 0.0
+    wear = wr != 0.0 or wc != 0.0
+    sqrt = math.sqrt; exp = math.exp; sin = math.sin; cos = math.cos
+
+    def tau_of(r):
+        if r <= rc:
+            return xi1
+        if r <= rl:
+            ar = r ** ik
+            return xi2 * sqrt(ar * ar - r * ar)
+        return lam * (1.0 - r)
+
+    def f(t, Sv, P, l, v, z, Fs, Scmd):
+        Ps = Ps0 + Psa * sin(ws * t) if ripple else Ps0
+        if Sv > 0.0:
+            if P < Ps:
+                md = dsq * Sv * Ps * tau_of(P / Ps)
+            else:
+                md = -dsq * Sv * P * tau_of(Ps / P)
+        elif Sv < 0.0:
+            if P > P1:
+                md = dsq * Sv * P * tau_of(P1 / P)
+            else:
+                md = -dsq * Sv * P1 * tau_of(P / P1)
+        else:
+            md = 0.0
+        md -= rho1 * (P - P1)
+        V = Vw + Sq * l
+        dP = (nRT * md - npoly * Sq * P * v) / V
+        lc = lsurf
+        rate = 0.0
+        if wav:
+            ph = ww * t + wphi
+            lc += wA * sin(ph)
+            rate = wA * ww * cos(ph)
+        if wear:
+            lc += wc + wr * t
+            rate += wr
+        d = l - lc
+        if d > 0.0:
+            sd = sqrt(d)
+            Fc = Cz * d * sd + cd * sqrt(sd) * (v - rate)
+            if Fc < 0.0:
+                Fc = 0.0
+        else:
+            Fc = 0.0
+        g = Fcoul + dF * exp(-v * v * ivs2)
+        dz = v - s0 * abs(v) * z / g
+        F = Sq * (P - P1) - (s0 * z + s1 * dz + s2 * v) - Fc + Fg - (Frs0 + krs * l)
+        if l < 0.0:
+            Fst = -kst * l - cst * v
+            if Fst > 0.0:
+                F += Fst
+        elif l > L:
+            Fst = kst * (l - L) + cst * v
+            if Fst > 0.0:
+                F -= Fst
+        a = F * im
+        return (Scmd - Sv) * itv, dP, v, a, dz, (Fc + mt * (a - gcos) - Fs) * its
+
+    def integrate(x, t, h, nsub, Scmd):
+        x0, x1, x2, x3, x4, x5 = x
+        hh = 0.5 * h
+        h6 = h / 6.0
+        for i in range(nsub):
+            ti = t + i * h
+            a0, a1, a2, a3, a4, a5 = f(ti, x0, x1, x2, x3, x4, x5, Scmd)
+            tm = ti + hh
+            b0, b1, b2, b3, b4, b5 = f(tm, x0 + hh * a0, x1 + hh * a1, x2 + hh * a2,
+                                       x3 + hh * a3, x4 + hh * a4, x5 + hh * a5, Scmd)
+            c0, c1, c2, c3, c4, c5 = f(tm, x0 + hh * b0, x1 + hh * b1, x2 + hh * b2,
+                                       x3 + hh * b3, x4 + hh * b4, x5 + hh * b5, Scmd)
+            d0, d1, d2, d3, d4, d5 = f(ti + h, x0 + h * c0, x1 + h * c1, x2 + h * c2,
+                                       x3 + h * c3, x4 + h * c4, x5 + h * c5, Scmd)
+            x0 += h6 * (a0 + 2.0 * (b0 + c0) + d0)
+            x1 += h6 * (a1 + 2.0 * (b1 + c1) + d1)
+            x2 += h6 * (a2 + 2.0 * (b2 + c2) + d2)
+            x3 += h6 * (a3 + 2.0 * (b3 + c3) + d3)
+            x4 += h6 * (a4 + 2.0 * (b4 + c4) + d4)
+            x5 += h6 * (a5 + 2.0 * (b5 + c5) + d5)
+        return [x0, x1, x2, x3, x4, x5]
+
+    return integrate
+
+
+class PneumaticPlant:
+    """N independent pneumatic polishing-force plants, integrated together.
+
+    Parameters
+    ----------
+    params : PlantParams or sequence of PlantParams
+        One parameter set per plant (a single one makes ``n = 1``). All plants of a
+        batch must share ``sensor_rate`` (their samples are taken together).
+    seed : int or None
+        Seed of the sensor-noise generator (``numpy.random.default_rng``). A batch
+        draws its noise as one vector per sample, so a batch's noise is not that of
+        single runs with the same seed; each is deterministic for a given seed and n.
+    dt_sim : float
+        Largest RK4 sub-step [s] (default 50 us). Each ``step`` is split into equal
+        sub-steps no longer than this.
+    fast_path : bool
+        Use the scalar (plain-float) integrator when ``n == 1`` (default True). Same
+        equations; about 10x faster for one plant.
+
+    Attributes
+    ----------
+    n : int
+        Number of plants.
+    params : tuple of PlantParams
+    contact_models : tuple of ContactModel
+        The contact law of each plant.
+
+    Notes
+    -----
+    After construction the plants are reset with :meth:`reset` defaults: at rest,
+    valve exhausted, chamber at atmosphere, wheel touching the surface with zero force.
+    """
+
+    nx = NX
+
+    def __init__(self, params, seed: int | None = 0, dt_sim: float = 5e-5,
+                 fast_path: bool = True):
+        if isinstance(params, PlantParams):
+            plist = (params,)
+        else:
+            plist = tuple(params)
+            if not plist:
+                raise ValueError("params: need at least one PlantParams")
+            for i, p in enumerate(plist):
+                if not isinstance(p, PlantParams):
+                    raise TypeError(f"params[{i}] must be a PlantParams, got {type(p).__name__}")
+        if not (isinstance(dt_sim, (int, float)) and dt_sim > 0 and math.isfinite(dt_sim)):
+            raise ValueError(f"dt_sim must be a positive number of seconds, got {dt_sim!r}")
+        rates = {p.sensor_rate for p in plist}
+        if len(rates) > 1:
+            raise ValueError(f"sensor_rate must be the same for all plants of a batch, got {sorted(rates)}")
+        for i, p in enumerate(plist):
+            lam = p.bristle_stiffness * V_DESIGN / p.friction_coulomb
+            if lam * dt_sim > RK4_LIMIT:
+                raise ValueError(
+                    f"dt_sim = {dt_sim!r} s is too long for plant {i}: the LuGre bristle "
+                    f"(bristle_stiffness {p.bristle_stiffness!r} N/m, friction_coulomb "
+                    f"{p.friction_coulomb!r} N) has a pole of {lam:.3g} 1/s at "
+                    f"{V_DESIGN} m/s; RK4 needs dt_sim <= {RK4_LIMIT / lam:.3g} s")
+        self.params = plist
+        self.n = len(plist)
+        self.dt_sim = float(dt_sim)
+        self.fast_path = bool(fast_path)
+        self._fs = plist[0].sensor_rate
+        self._c = _Coeffs(plist)
+        cache: dict = {}
+        self.contact_models = tuple(cache.setdefault(p.contact, ContactModel(p.contact))
+                                    for p in plist)
+        self._rng = np.random.default_rng(seed)
+        self._update_contact()
+        self.reset()
+
+    # ------------------------------------------------------------------ internals
+    def _bcast(self, value, name: str) -> np.ndarray:
+        a = np.asarray(value, dtype=float)
+        if a.ndim == 0:
+            a = np.full(self.n, float(a))
+        if a.shape != (self.n,):
+            raise ValueError(f"{name} must be a scalar or have shape ({self.n},), got {a.shape}")
+        return a.copy()
+
+    def _update_contact(self):
+        c = self._c
+        Cz = np.empty(self.n)
+        groups: dict = {}
+        for i, m in enumerate(self.contact_models):
+            groups.setdefault(id(m), (m, []))[1].append(i)
+        for m, idx in groups.values():
+            Cz[idx] = m.force_coefficient(c.R_jq[idx])
+        c.Cz = Cz
+        # damped_force of ContactModel: c(d) = 2 zeta sqrt(1.5 C_z sqrt(d) m) = cd d^(1/4)
+        c.cd = 2.0 * c.zeta * np.sqrt(1.5 * Cz * c.m)
+        self._kernel = None
+
+    def _scalar(self):
+        if self._kernel is None:
+            self._kernel = _make_scalar_kernel(self._c.row(0))
+        return self._kernel
+
+    def _scmd(self, u) -> np.ndarray:
+        c = self._c
+        U = np.clip(self._bcast(u, "u_volts"), c.u_min, c.u_max)
+        if not np.all(np.isfinite(U)):
+            raise ValueError("u_volts must be finite")
+        return np.where(U > c.u_dh, c.k_in * (U - c.u_dh),
+                        np.where(U < c.u_dl, c.k_ex * (U - c.u_dl), 0.0))
+
+    def _integrate(self, t, T, Scmd):
+        if T <= 0.0:
+            return
+        nsub = max(1, math.ceil(T / self.dt_sim * (1.0 - 1e-12)))
+        h = T / nsub
+        if self.n == 1 and self.fast_path:
+            x = self._scalar()(self._X[:, 0].tolist(), t, h, nsub, float(Scmd[0]))
+            self._X[:, 0] = x
+        else:
+            self._X = _rk4_vec(self._X, t, h, nsub, Scmd, self._c)
+
+    def _sample(self):
+        c = self._c
+        self._y = self._X[5] + c.bias + c.noise * self._rng.standard_normal(self.n)
+        if np.any(c.pnoise != 0.0):
+            self._yp = self._X[1] + c.pnoise * self._rng.standard_normal(self.n)
+        else:
+            self._yp = self._X[1].copy()
+
+    # ------------------------------------------------------------------ public API
+    def reset(self, gap=0.0, force=None, t0: float = 0.0, seed: int | None = None):
+        """Put every plant at rest at time ``t0``.
+
+        Parameters
+        ----------
+        gap : float or array_like
+            Distance of the wheel from the surface [m], >= 0 (0: touching, zero force).
+            Used when ``force`` is None: valve spool at full exhaust (the safe state),
+            chamber at atmosphere, bristles relaxed.
+        force : float or array_like, optional
+            Start instead in static equilibrium pressing with this contact force [N]:
+            valve open just enough to make up for the leak, chamber pressure
+            ``P1 + (F - m g cos A + F_spring)/S_q``, slide at the matching deformation,
+            relaxed bristles, sensor filter settled.
+        t0 : float
+            Start time [s].
+        seed : int, optional
+            Reseed the noise generator.
+
+        Raises
+        ------
+        ValueError
+            For a negative gap, a start position outside the stroke, or a force the
+            supply cannot hold.
+        """
+        c = self._c
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        t0 = float(t0)
+        self._t = t0
+        # continuous disturbances restart with zero wear and waviness phase 0 at t0
+        c.wav_phi = -c.wav_w * t0
+        c.wear_c = -c.wear_rate * t0
+        c.flags()
+        self._kernel = None
+        lc, _ = _boundary_vec(t0, c)
+        lc = np.broadcast_to(lc, (self.n,)).astype(float)
+        X = np.zeros((NX, self.n))
+        if force is None:
+            gap = self._bcast(gap, "gap")
+            if np.any(gap < 0):
+                raise ValueError(f"gap must be >= 0, got {gap.min()!r}")
+            l0 = lc - gap
+            X[0] = -c.k_ex * (c.u_dl - c.u_min)  # spool at full exhaust
+            X[1] = c.P1
+            X[2] = l0
+        else:
+            F0 = self._bcast(force, "force")
+            if np.any(F0 < 0):
+                raise ValueError(f"force must be >= 0, got {F0.min()!r}")
+            l0 = lc + np.array([m.deformation(F0[i], c.R_jq[i])
+                                for i, m in enumerate(self.contact_models)])
+            P3 = c.P1 + (F0 - c.Fg + c.Frs0 + c.krs * l0) / c.Sq
+            if np.any(P3 < c.P1):
+                i = int(np.argmax(P3 < c.P1))
+                raise ValueError(f"force {F0[i]!r} N of plant {i} is below what gravity alone presses")
+            phi = _orifice_vec(c.Ps0, P3, c)
+            if np.any(phi <= 0.0) or np.any(P3 >= c.Ps0):
+                i = int(np.argmax(P3 >= c.Ps0))
+                raise ValueError(f"force {F0[i]!r} N of plant {i} needs more than the supply pressure")
+            Sv = c.rho1 * (P3 - c.P1) / (c.dsq * phi)
+            X[0] = Sv
+            X[1] = P3
+            X[2] = l0
+            X[5] = F0
+        if np.any(l0 < 0.0) or np.any(l0 > c.L):
+            i = int(np.argmax((l0 < 0.0) | (l0 > c.L)))
+            raise ValueError(f"start position {l0[i]!r} m of plant {i} is outside the stroke "
+                             f"[0, {c.L[i]!r}] m (check surface_position and gap)")
+        self._X = X
+        self._k = math.floor(t0 * self._fs + 1e-9) + 1
+        self._sample()
+
+    def step(self, u_volts, dt: float):
+        """Advance all plants by ``dt`` seconds holding the valve command.
+
+        Parameters
+        ----------
+        u_volts : float or array_like
+            Valve voltage [V], scalar or shape (n,); clipped to ``[u_min, u_max]``.
+        dt : float
+            Duration [s], > 0 (typically the control period). Split into RK4
+            sub-steps of at most ``dt_sim`` and at the sensor sample instants.
+        """
+        dt = float(dt)
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        Scmd = self._scmd(u_volts)
+        t = self._t
+        t_end = t + dt
+        tol = 1e-9 * dt
+        while True:
+            ts = self._k / self._fs
+            if ts <= t_end + tol:
+                self._integrate(t, ts - t, Scmd)
+                t = ts
+                self._sample()
+                self._k += 1
+            else:
+                self._integrate(t, t_end - t, Scmd)
+                t = t_end
+                break
+        self._t = t_end
+
+    def measure(self) -> Measurement:
+        """Latest sensor readings.
+
+        Returns
+        -------
+        Measurement
+            Force-sensor sample [N] and chamber-pressure sample [Pa] (held since the
+            last sample instant), slide position [m] and velocity [m/s] now, and the time [s].
+        """
+        return Measurement(self._y.copy(), self._yp.copy(), self._X[2].copy(),
+                           self._X[3].copy(), self._t)
+
+    @property
+    def time(self) -> float:
+        """Plant time [s]."""
+        return self._t
+
+    @property
+    def state(self) -> np.ndarray:
+        """Copy of the state, shape (n, nx), columns in :data:`STATE_NAMES` order."""
+        return self._X.T.copy()
+
+    @state.setter
+    def state(self, x):
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n, NX):
+            raise ValueError(f"state must have shape ({self.n}, {NX}), got {x.shape}")
+        self._X = x.T.copy()
+
+    @property
+    def true_force(self) -> np.ndarray:
+        """Noise-free contact force of each plant now (damped, >= 0) [N], shape (n,)."""
+        F, _ = _contact_vec(self._t, self._X[2], self._X[3], self._c)
+        return np.broadcast_to(F, (self.n,)).copy()
+
+    @property
+    def deformation(self) -> np.ndarray:
+        """Interference ``d`` of wheel and surface now [m] (negative: clear), shape (n,)."""
+        _, d = _contact_vec(self._t, self._X[2], self._X[3], self._c)
+        return np.broadcast_to(d, (self.n,)).copy()
+
+    @property
+    def pressure(self) -> np.ndarray:
+        """True chamber pressure now, absolute [Pa], shape (n,)."""
+        return self._X[1].copy()
+
+    def rhs(self, t: float, x, u):
+        """Time derivative of the state, a pure function of its arguments.
+
+        Uses the plants' parameters and the current runtime settings (tilt, supply,
+        curvature, waviness, wear); changes nothing. Usable with ``scipy.integrate.solve_ivp``::
+
+            solve_ivp(lambda t, y: plant.rhs(t, y, u), (t0, t1), plant.state.ravel())
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        x : array_like
+            State, shape (n, nx) or flattened (n * nx,).
+        u : float or array_like
+            Valve voltage [V], scalar or (n,).
+
+        Returns
+        -------
+        ndarray
+            dx/dt in the shape of ``x``.
+        """
+        x = np.asarray(x, dtype=float)
+        shape = x.shape
+        X = x.reshape(self.n, NX).T
+        return _deriv_vec(float(t), X, self._scmd(u), self._c).T.reshape(shape)
+
+    # ------------------------------------------------------------- runtime physics
+    def set_tilt_angle(self, angle):
+        """Set the A-axis angle between the extension direction and down-vertical [rad].
+
+        Gravity then pushes the slide toward the workpiece with ``m g cos(angle)``.
+        """
+        a = self._bcast(angle, "angle")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("angle must be finite")
+        self._c.tilt = a
+        self._c.flags()
+        self._kernel = None
+
+    def set_supply_pressure(self, pressure):
+        """Set the mean supply pressure, absolute [Pa] (above atmosphere plus ripple)."""
+        p = self._bcast(pressure, "pressure")
+        c = self._c
+        if not np.all(np.isfinite(p)) or np.any(p - c.Psa <= c.P1):
+            raise ValueError("supply pressure must be finite and exceed atmosphere plus ripple")
+        c.Ps0 = p
+        self._kernel = None
+
+    def set_curvature_radius(self, radius):
+        """Set the signed workpiece curvature radius R_jq at the contact [m].
+
+        > 0 convex, < 0 concave (``|R| > R_wheel``), ``inf`` flat.
+        """
+        r = self._bcast(radius, "radius")
+        old = self._c.R_jq
+        self._c.R_jq = r
+        try:
+            self._update_contact()
+        except ValueError:
+            self._c.R_jq = old
+            self._update_contact()
+            raise
+
+    def set_waviness(self, amplitude=None, wavelength=None, feed_speed=None):
+        """Change the surface waviness ``w(t) = a sin(2 pi feed t / lambda + phi)``.
+
+        The phase stays continuous at the current time. Arguments left None keep their value.
+
+        Parameters
+        ----------
+        amplitude : float or array_like, optional
+            Amplitude along the cylinder axis [m], >= 0.
+        wavelength : float or array_like, optional
+            Wavelength along the path [m], > 0.
+        feed_speed : float or array_like, optional
+            Feed speed along the path [m/s], >= 0.
+        """
+        c = self._c
+        t = self._t
+        phase_now = c.wav_w * t + c.wav_phi
+        if amplitude is not None:
+            a = self._bcast(amplitude, "amplitude")
+            if np.any(~np.isfinite(a) | (a < 0)):
+                raise ValueError("amplitude must be finite and >= 0")
+            c.wav_A = a
+        lam = getattr(self, "_wav_lambda", None)
+        if lam is None:
+            lam = np.array([p.waviness_wavelength for p in self.params])
+        feed = getattr(self, "_wav_feed", None)
+        if feed is None:
+            feed = np.array([p.feed_speed for p in self.params])
+        if wavelength is not None:
+            lam = self._bcast(wavelength, "wavelength")
+            if np.any(~np.isfinite(lam) | (lam <= 0)):
+                raise ValueError("wavelength must be finite and > 0")
+        if feed_speed is not None:
+            feed = self._bcast(feed_speed, "feed_speed")
+            if np.any(~np.isfinite(feed) | (feed < 0)):
+                raise ValueError("feed_speed must be finite and >= 0")
+        self._wav_lambda, self._wav_feed = lam, feed
+        c.wav_w = 2.0 * math.pi * feed / lam
+        c.wav_phi = phase_now - c.wav_w * t
+        c.flags()
+        self._kernel = None
+
+    def set_wear(self, rate=None, wear=None):
+        """Change the flap wear: the wheel radius shrinks by ``wear(t)`` [m].
+
+        Parameters
+        ----------
+        rate : float or array_like, optional
+            Radius loss rate [m/s], >= 0; None keeps it.
+        wear : float or array_like, optional
+            Radius lost so far [m], >= 0; None keeps the current value (continuous).
+        """
+        c = self._c
+        t = self._t
+        now = c.wear_c + c.wear_rate * t
+        if wear is not None:
+            now = self._bcast(wear, "wear")
+            if np.any(~np.isfinite(now) | (now < 0)):
+                raise ValueError("wear must be finite and >= 0")
+        if rate is not None:
+            r = self._bcast(rate, "rate")
+            if np.any(~np.isfinite(r) | (r < 0)):
+                raise ValueError("rate must be finite and >= 0")
+            c.wear_rate = r
+        c.wear_c = now - c.wear_rate * t
+        c.flags()
+        self._kernel = None
+
+    @property
+    def wear(self) -> np.ndarray:
+        """Radius lost to wear so far [m], shape (n,)."""
+        c = self._c
+        return np.broadcast_to(c.wear_c + c.wear_rate * self._t, (self.n,)).copy()
+
+    @property
+    def supply_pressure(self) -> np.ndarray:
+        """Supply pressure now (mean plus ripple), absolute [Pa], shape (n,)."""
+        c = self._c
+        return c.Ps0 + c.Psa * np.sin(c.ws * self._t)
+
+    @property
+    def curvature_radius(self) -> np.ndarray:
+        """Signed workpiece curvature radius now [m], shape (n,)."""
+        return self._c.R_jq.copy()
+
+    @property
+    def tilt_angle(self) -> np.ndarray:
+        """A-axis tilt angle now [rad], shape (n,)."""
+        return self._c.tilt.copy()
