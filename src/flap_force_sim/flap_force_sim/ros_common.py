@@ -61,6 +61,8 @@ class ParamSpec:
     field : str, optional
         Name of the configuration dataclass field this parameter maps to (defaults to the last part
         of ``name``).
+    allow_inf : bool
+        Accept +-inf (meaning "no limit"); such a parameter has no rclpy range.
     """
 
     name: str
@@ -72,6 +74,7 @@ class ParamSpec:
     read_only: bool = False
     choices: tuple[str, ...] | None = None
     field: str | None = None
+    allow_inf: bool = False
 
     @property
     def field_name(self) -> str:
@@ -85,7 +88,9 @@ class ParamSpec:
         if self.choices:
             text += ' One of: ' + ', '.join(self.choices) + '.'
         desc = ParameterDescriptor(description=text, read_only=self.read_only)
-        if self.min is not None or self.max is not None:
+        if self.allow_inf:
+            desc.additional_constraints = f'range [{self.min}, {self.max}], inf allowed'
+        elif self.min is not None or self.max is not None:
             lo = -sys.float_info.max if self.min is None else self.min
             hi = sys.float_info.max if self.max is None else self.max
             if isinstance(self.default, bool):
@@ -124,12 +129,22 @@ def check_value(spec: ParamSpec, value) -> str | None:
     if isinstance(spec.default, (int, float)):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return f'expected a number, got {value!r}'
-        if isinstance(value, float) and not math.isfinite(value):
+        if isinstance(value, float) and math.isnan(value):
+            return f'must be a number, got {value!r}'
+        if isinstance(value, float) and math.isinf(value) and not spec.allow_inf:
             return f'must be finite, got {value!r}'
         if spec.min is not None and value < spec.min:
             return f'{value} is below the minimum {spec.min}'
         if spec.max is not None and value > spec.max:
             return f'{value} is above the maximum {spec.max}'
+        return None
+    if isinstance(spec.default, (list, tuple)):
+        if not isinstance(value, (list, tuple)) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value):
+            return f'expected a list of finite numbers, got {value!r}'
+        if spec.min is not None and len(value) < spec.min:
+            return f'needs at least {int(spec.min)} values, got {len(value)}'
         return None
     if spec.choices is not None and value not in spec.choices:
         return f'{value!r} is not one of {", ".join(spec.choices)}'

@@ -1,0 +1,98 @@
+"""Safety supervisor: faults by name, resume hold, soft-touch approach and ramp."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flap_force_control.supervisor import Supervisor, SupervisorConfig
+
+DT = 1e-3
+SP = (60.0, 0.0, 0.0)
+
+
+def run(sup, t0, n, force, age=0.0, position=0.01, setpoint=SP):
+    outs = []
+    for k in range(n):
+        f = force(t0 + k * DT) if callable(force) else force
+        outs.append(sup.step(t0 + k * DT, DT, f, age, position, setpoint))
+    return outs
+
+
+@pytest.mark.parametrize('kwargs, fault', [
+    (dict(force=None, force_age=None), 'stale_force'),
+    (dict(force=10.0, force_age=0.2), 'stale_force'),
+    (dict(force=math.nan, force_age=0.0), 'non_finite_force'),
+    (dict(force=math.inf, force_age=0.0), 'non_finite_force'),
+    (dict(force=250.0, force_age=0.0), 'force_limit'),
+    (dict(force=-250.0, force_age=0.0), 'force_limit'),
+    (dict(force=10.0, force_age=0.0, position=0.0495), 'stroke_limit'),
+    (dict(force=10.0, force_age=0.0, position=math.nan), 'stroke_limit'),
+    (dict(force=10.0, force_age=0.0, setpoint=(math.nan, 0.0, 0.0)), 'non_finite_setpoint'),
+    (dict(force=10.0, force_age=0.0, setpoint=(60.0, math.inf, 0.0)), 'non_finite_setpoint'),
+])
+def test_each_fault_is_named_and_disengages(kwargs, fault):
+    sup = Supervisor()
+    kwargs.setdefault('setpoint', SP)
+    out = sup.step(0.0, DT, **kwargs)
+    assert (out.mode, out.fault, out.engaged) == ('safe', fault, False)
+    assert math.isnan(out.reference)
+
+
+def test_healthy_without_setpoint_waits_without_fault():
+    sup = Supervisor()
+    out = sup.step(0.0, DT, 0.0, 0.0, 0.01, None)
+    assert (out.mode, out.fault, out.engaged) == ('wait', '', False)
+
+
+def test_soft_touch_approach_then_ramp_then_track():
+    cfg = SupervisorConfig(approach_force=5.0, contact_threshold=2.0, ramp_rate=200.0)
+    sup = Supervisor(cfg)
+    # not in contact: the reference rises to the approach force at ramp_rate, no further
+    outs = run(sup, 0.0, 100, force=0.0)
+    assert all(o.mode == 'approach' and o.engaged for o in outs)
+    np.testing.assert_allclose(outs[-1].reference, 5.0)
+    np.testing.assert_allclose(outs[0].reference_rate, 200.0)
+    # contact: the reference ramps from there to 60 N at 200 N/s, i.e. 55 N in 0.275 s
+    outs = run(sup, 0.1, 400, force=3.0)
+    modes = [o.mode for o in outs]
+    assert modes[0] == 'ramp' and modes[-1] == 'track'
+    k = modes.index('track')
+    np.testing.assert_allclose(k * DT, 55.0 / 200.0, atol=2 * DT)
+    refs = np.array([o.reference for o in outs])
+    assert np.all(np.diff(refs) <= 200.0 * DT + 1e-9)
+
+
+def test_fault_resumes_only_after_hold_and_through_ramp():
+    cfg = SupervisorConfig(resume_hold=0.1)
+    sup = Supervisor(cfg)
+    run(sup, 0.0, 600, force=30.0)
+    assert sup.mode == 'track'
+    out = sup.step(0.6, DT, math.nan, 0.0, 0.01, SP)
+    assert out.fault == 'non_finite_force' and not out.engaged
+    outs = run(sup, 0.601, 99, force=30.0)
+    assert all(o.mode == 'safe' and not o.engaged for o in outs)
+    assert outs[-1].fault == 'non_finite_force'  # still recovering, still named
+    out = sup.step(0.701, DT, 30.0, 0.0, 0.01, SP)
+    assert out.mode == 'ramp' and out.engaged
+    np.testing.assert_allclose(out.reference, 30.0 + 200.0 * DT)  # from the measured force, no jump
+    assert sup.fault_count == 1
+
+
+def test_stroke_check_disabled_without_position():
+    sup = Supervisor(SupervisorConfig(soft_touch=False))
+    out = sup.step(0.0, DT, 10.0, 0.0, None, SP)
+    assert out.engaged and out.mode == 'ramp'
+
+
+@pytest.mark.parametrize('kwargs, words', [
+    (dict(contact_threshold=6.0, approach_force=5.0), 'contact_threshold'),
+    (dict(watchdog_timeout=0.0), 'watchdog_timeout'),
+    (dict(ramp_rate=math.nan), 'ramp_rate'),
+    (dict(stroke_limit=-1.0), 'stroke_limit'),
+    (dict(approach_force=300.0, force_limit=200.0, contact_threshold=1.0), 'approach_force'),
+])
+def test_bad_configuration_is_refused_with_reason(kwargs, words):
+    with pytest.raises(ValueError, match=words):
+        SupervisorConfig(**kwargs)
