@@ -1,0 +1,448 @@
+"""Common machinery of the force controllers: configuration mix-in, nominal model, output record.
+
+All four control laws (PID, SMC with ``sgn``, SMC with ``sat``, AFSMC) act on a generic
+second-order plant
+
+.. math::
+
+    \\ddot x = f(x, \\dot x) + g(x, \\dot x)\\,u, \\qquad g > 0,
+
+where ``x`` is the controlled output (the polishing force [N]) and ``u`` [V] is the valve
+effort measured from the valve's neutral voltage, before dead-band compensation. The error
+convention is the paper's, ``e = x - x_d``. Nothing in this subpackage imports ROS or the
+plant package: the pneumatic plant's coefficients enter only through :class:`NominalModel`.
+
+Every controller can run on one plant (scalar mode, ``batch=None``; inputs and outputs are
+Python floats) or on a batch of independent plants at once (``batch=n``; inputs broadcast to
+shape ``(n,)`` and every output field is an array of that shape). Batch mode keeps one
+independent controller state per plant and is what the offline harness uses for Monte Carlo
+runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = [
+    "ConfigMixin",
+    "NominalModel",
+    "ControllerOutput",
+    "Controller",
+    "check_positive",
+    "check_nonnegative",
+    "check_finite",
+]
+
+
+# --------------------------------------------------------------------------- configuration
+def check_finite(name: str, value: Any) -> str | None:
+    """Return a reason string when ``value`` is not a finite real number, else None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        return f"{name} must be a number, got {value!r}"
+    if not math.isfinite(float(value)):
+        return f"{name} must be finite, got {value!r}"
+    return None
+
+
+def check_positive(name: str, value: Any) -> str | None:
+    """Return a reason string when ``value`` is not a finite number > 0, else None."""
+    reason = check_finite(name, value)
+    if reason is None and not float(value) > 0.0:
+        reason = f"{name} must be > 0, got {value!r}"
+    return reason
+
+
+def check_nonnegative(name: str, value: Any) -> str | None:
+    """Return a reason string when ``value`` is not a finite number >= 0, else None."""
+    reason = check_finite(name, value)
+    if reason is None and not float(value) >= 0.0:
+        reason = f"{name} must be >= 0, got {value!r}"
+    return reason
+
+
+def _first(*reasons: str | None) -> str | None:
+    for r in reasons:
+        if r is not None:
+            return r
+    return None
+
+
+class ConfigMixin:
+    """Mix-in for frozen configuration dataclasses.
+
+    Subclasses implement :meth:`validate` (returning ``None`` or a human-readable reason);
+    construction raises ``ValueError(reason)`` when the configuration is invalid. Loaders
+    :meth:`from_dict` and :meth:`from_yaml` refuse unknown keys by name; YAML/JSON lists
+    are converted to tuples so the dataclass stays hashable and immutable.
+    """
+
+    def validate(self) -> str | None:  # pragma: no cover - overridden
+        """Return None when the configuration is usable, else the reason why not."""
+        return None
+
+    def __post_init__(self) -> None:
+        reason = self.validate()
+        if reason is not None:
+            raise ValueError(f"{type(self).__name__}: {reason}")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None):
+        """Build from a mapping, refusing unknown keys.
+
+        Parameters
+        ----------
+        d : mapping or None or instance of the class
+            Field values; missing fields keep their defaults. An instance is returned as is.
+
+        Raises
+        ------
+        ValueError
+            On unknown keys or invalid values.
+        """
+        if isinstance(d, cls):
+            return d
+        if d is None:
+            d = {}
+        if not isinstance(d, Mapping):
+            raise ValueError(f"{cls.__name__}: expected a mapping, got {type(d).__name__}")
+        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(str(k) for k in d if k not in names)
+        if unknown:
+            raise ValueError(
+                f"{cls.__name__}: unknown key(s) {', '.join(unknown)}; "
+                f"known keys are {', '.join(sorted(names))}"
+            )
+        kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        try:
+            return cls(**kwargs)  # type: ignore[call-arg]
+        except TypeError as exc:  # e.g. wrong value type inside validate
+            raise ValueError(f"{cls.__name__}: {exc}") from exc
+
+    @classmethod
+    def from_yaml(cls, path, section: str | None = None):
+        """Load from a YAML file, optionally from one top-level ``section`` of it.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            YAML file.
+        section : str, optional
+            Top-level key holding this configuration (e.g. ``"afsmc"`` in ``controller.yaml``).
+        """
+        import yaml
+
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh) or {}
+        if section is not None:
+            if section not in data:
+                raise ValueError(f"{cls.__name__}: section {section!r} not found in {path}")
+            data = data[section]
+        return cls.from_dict(data)
+
+    def to_dict(self) -> dict:
+        """Return the fields as a plain dict (tuples become lists)."""
+        out = {}
+        for f in fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    def replace(self, **changes):
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+
+# --------------------------------------------------------------------------- nominal model
+@dataclass(frozen=True)
+class NominalModel(ConfigMixin):
+    """Nominal second-order model ``x'' = f_nom(x, x') + g_nom(u) u`` used by SMC and AFSMC.
+
+    .. math::
+
+        f_{nom}(x_1, x_2) = -a_1 x_1 - a_2 x_2 + d, \\qquad
+        g_{nom}(u) = \\begin{cases} g_{intake} & u \\ge 0 \\\\ g_{exhaust} & u < 0 \\end{cases}
+
+    For the polishing-force loop ``x_1`` is the force [N] and ``x_2`` its rate [N/s]; the
+    coefficients come from the plant's ``state_form`` at a force operating point (any object
+    with attributes ``a1, a2, d, g_intake, g_exhaust`` can be converted with
+    :meth:`from_state_form`).
+    """
+
+    a1: float = 0.0  # stiffness-like coefficient [1/s^2]
+    a2: float = 0.0  # damping-like coefficient [1/s]
+    d: float = 0.0  # drift [N/s^2] (output units per s^2)
+    g_intake: float = 1.0  # input gain for u >= 0 (supply to chamber) [N/(s^2 V)]
+    g_exhaust: float = 1.0  # input gain for u < 0 (chamber to exhaust) [N/(s^2 V)]
+
+    def validate(self) -> str | None:
+        return _first(
+            check_finite("a1", self.a1),
+            check_finite("a2", self.a2),
+            check_finite("d", self.d),
+            check_positive("g_intake", self.g_intake),
+            check_positive("g_exhaust", self.g_exhaust),
+        )
+
+    @classmethod
+    def from_state_form(cls, sf: Any) -> "NominalModel":
+        """Convert any object with attributes ``a1, a2, d, g_intake, g_exhaust``."""
+        return cls(
+            a1=float(sf.a1),
+            a2=float(sf.a2),
+            d=float(sf.d),
+            g_intake=float(sf.g_intake),
+            g_exhaust=float(sf.g_exhaust),
+        )
+
+    def f(self, x1, x2):
+        """Nominal drift ``f_nom = -a1 x1 - a2 x2 + d`` [N/s^2] (vectorised)."""
+        return -self.a1 * x1 - self.a2 * x2 + self.d
+
+    def g(self, u):
+        """Nominal input gain [N/(s^2 V)]: ``g_intake`` where ``u >= 0``, else ``g_exhaust``."""
+        return np.where(np.asarray(u) >= 0.0, self.g_intake, self.g_exhaust)
+
+
+# --------------------------------------------------------------------------- output record
+@dataclass(frozen=True)
+class ControllerOutput:
+    """Result of one control update (floats in scalar mode, arrays of shape (n,) in batch mode).
+
+    Attributes
+    ----------
+    command : valve voltage after dead-band compensation and limiting to [u_min, u_max] [V]
+    command_raw : valve voltage after dead-band compensation, before limiting [V]
+    limited : whether the command was clipped
+    error : tracking error ``e = x - x_d`` [N]
+    error_rate : ``de/dt`` [N/s]
+    sliding_variable : ``s = c1 e + de/dt`` [N/s]; NaN for PID
+    f_hat : estimate (or nominal value) of f used by the law [N/s^2]; NaN where unused
+    g_hat : estimate (or nominal value) of g used by the law [N/(s^2 V)]; NaN where unused
+    effort : control effort ``u`` relative to the neutral voltage, before compensation [V]
+    """
+
+    command: Any
+    command_raw: Any
+    limited: Any
+    error: Any
+    error_rate: Any
+    sliding_variable: Any
+    f_hat: Any
+    g_hat: Any
+    effort: Any
+
+
+# --------------------------------------------------------------------------- controller base
+class Controller:
+    """Base class of the four control laws (one interface).
+
+    Parameters
+    ----------
+    deadband : DeadbandConfig or mapping, optional
+        Valve dead-band compensation and command limits (defaults: 5 V neutral, 0.2 V band,
+        0-10 V).
+    batch : int, optional
+        Number of independent plants for batch mode; None (default) for scalar mode.
+
+    Notes
+    -----
+    Call :meth:`update` once per control period. :meth:`transfer` prepares a bumpless take-over
+    from another controller's last command. :meth:`reset` returns to the initial state.
+    """
+
+    name = "base"
+
+    def __init__(self, deadband=None, batch: int | None = None):
+        from .deadband import DeadbandCompensator, DeadbandConfig
+
+        if batch is not None and (int(batch) != batch or int(batch) < 1):
+            raise ValueError(f"batch must be a positive integer or None, got {batch!r}")
+        self.batch = None if batch is None else int(batch)
+        self._n = 1 if batch is None else int(batch)
+        self.deadband = DeadbandCompensator(DeadbandConfig.from_dict(deadband))
+        self._u_lo, self._u_hi = self.deadband.effort_limits()
+        self._pending_transfer: np.ndarray | None = None
+        self._offset = np.zeros(self._n)
+        self._offset_elapsed = math.inf
+        self._transfer_time = 0.05
+
+    # ----------------------------------------------------------------- helpers
+    def _vec(self, v) -> np.ndarray:
+        """Broadcast an input to a float array of shape (n,)."""
+        if self.batch is None:
+            if isinstance(v, float):
+                return np.array((v,))
+            a = np.asarray(v, dtype=float).reshape(-1)
+            if a.size != 1:
+                raise ValueError(f"scalar-mode controller got an input of shape {np.shape(v)}")
+            return a.copy()
+        a = np.asarray(v, dtype=float)
+        if a.shape == (self._n,):
+            return a
+        return np.broadcast_to(a, (self._n,)).astype(float)
+
+    @staticmethod
+    def _check_dt(dt) -> float:
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
+        return dt
+
+    def _finish(self, u, e, de, s, fh, gh) -> tuple[ControllerOutput, np.ndarray]:
+        """Dead-band compensation, limiting, packing. Returns (output, applied effort)."""
+        cfg = self.deadband.config
+        raw = self.deadband.command(u)
+        u_applied = np.clip(u, self._u_lo, self._u_hi)
+        cmd = np.clip(self.deadband.command(u_applied), cfg.command_min, cfg.command_max)
+        limited = (u_applied != u) | (cmd != raw)
+        if self.batch is None:
+            out = ControllerOutput(
+                command=float(cmd[0]),
+                command_raw=float(raw[0]),
+                limited=bool(limited[0]),
+                error=float(e[0]),
+                error_rate=float(de[0]),
+                sliding_variable=float(s[0]) if s is not None else math.nan,
+                f_hat=float(fh[0]) if fh is not None else math.nan,
+                g_hat=float(gh[0]) if gh is not None else math.nan,
+                effort=float(u[0]),
+            )
+        else:
+            nan = np.full(self._n, np.nan)
+            out = ControllerOutput(
+                command=cmd,
+                command_raw=raw,
+                limited=limited,
+                error=e.copy(),
+                error_rate=de.copy(),
+                sliding_variable=s.copy() if s is not None else nan,
+                f_hat=fh.copy() if fh is not None else nan,
+                g_hat=gh.copy() if gh is not None else nan,
+                effort=u.copy(),
+            )
+        return out, u_applied
+
+    def _finish_scalar(self, u: float, e: float, de: float, s: float, fh: float, gh: float):
+        """Scalar-mode twin of :meth:`_finish` in plain floats (the hot path of a node)."""
+        cfg = self.deadband.config
+        raw = self.deadband.command_scalar(u)
+        u_applied = min(max(u, self._u_lo), self._u_hi)
+        if u_applied == u:
+            cmd = min(max(raw, cfg.command_min), cfg.command_max)
+        else:
+            cmd = min(max(self.deadband.command_scalar(u_applied), cfg.command_min), cfg.command_max)
+        out = ControllerOutput(
+            command=cmd,
+            command_raw=raw,
+            limited=(u_applied != u) or (cmd != raw),
+            error=e,
+            error_rate=de,
+            sliding_variable=s,
+            f_hat=fh,
+            g_hat=gh,
+            effort=u,
+        )
+        return out, u_applied
+
+    def _blend_scalar(self, u_law: float, dt: float) -> float:
+        """Scalar-mode twin of :meth:`_blend`."""
+        if self._pending_transfer is not None:
+            prev = float(self._pending_transfer[0])
+            self._offset = np.array((prev - u_law,))
+            self._offset_elapsed = 0.0
+            self._pending_transfer = None
+            return prev
+        if self._offset_elapsed < self._transfer_time:
+            self._offset_elapsed += dt
+            w = 1.0 - self._offset_elapsed / self._transfer_time
+            if w > 0.0:
+                return u_law + w * float(self._offset[0])
+        return u_law
+
+    def _blend(self, u_law: np.ndarray, dt: float) -> np.ndarray:
+        """Apply the decaying bumpless-transfer offset (SMC, AFSMC).
+
+        At the first update after :meth:`transfer` the offset ``delta = u_prev - u_law`` is
+        stored; afterwards ``u = u_law + delta * max(0, 1 - t / T_transfer)`` with ``t`` the
+        time since take-over, so the offset is blended out linearly over ``T_transfer``.
+        """
+        if self._pending_transfer is not None:
+            self._offset = self._pending_transfer - u_law
+            self._offset_elapsed = 0.0
+            self._pending_transfer = None
+            return u_law + self._offset
+        if self._offset_elapsed < self._transfer_time:
+            self._offset_elapsed += dt
+            w = max(0.0, 1.0 - self._offset_elapsed / self._transfer_time)
+            if w > 0.0:
+                return u_law + w * self._offset
+        return u_law
+
+    # ----------------------------------------------------------------- public API
+    def transfer(self, previous_command, transfer_time: float | None = None) -> None:
+        """Prepare a bumpless take-over from the last command of another controller.
+
+        Parameters
+        ----------
+        previous_command : float or array_like
+            Valve voltage [V] the previous controller commanded last (after compensation).
+        transfer_time : float, optional
+            Time over which the take-over offset is blended out [s] (SMC and AFSMC; PID
+            initialises its integrator instead). Default: the value from the configuration
+            or 0.05 s.
+        """
+        v = self._vec(previous_command)
+        if not np.all(np.isfinite(v)):
+            raise ValueError("previous_command must be finite")
+        if transfer_time is not None:
+            if not (math.isfinite(transfer_time) and transfer_time > 0):
+                raise ValueError("transfer_time must be a finite positive number of seconds")
+            self._transfer_time = float(transfer_time)
+        self._pending_transfer = np.clip(self.deadband.inverse(v), self._u_lo, self._u_hi)
+
+    def reset(self) -> None:
+        """Return to the initial state (clears any pending transfer)."""
+        self._pending_transfer = None
+        self._offset = np.zeros(self._n)
+        self._offset_elapsed = math.inf
+
+    def update(self, measured, measured_rate, reference, reference_rate, reference_accel, dt):
+        """One control period of the law (see the subclass docstring).
+
+        Parameters
+        ----------
+        measured : float or array_like
+            Measured output x [N].
+        measured_rate : float or array_like
+            Its (filtered) rate x' [N/s].
+        reference, reference_rate, reference_accel : float or array_like
+            Reference x_d [N] and its derivatives x_d' [N/s], x_d'' [N/s^2].
+        dt : float
+            Control period [s], > 0.
+
+        Returns
+        -------
+        ControllerOutput
+            Floats in scalar mode, arrays of shape (n,) in batch mode.
+        """
+        h = self._check_dt(dt)
+        if self.batch is None:
+            return self._update_scalar(
+                float(measured), float(measured_rate), float(reference), float(reference_rate),
+                float(reference_accel), h,
+            )
+        return self._update_batch(
+            self._vec(measured), self._vec(measured_rate), self._vec(reference),
+            self._vec(reference_rate), self._vec(reference_accel), h,
+        )
+
+    def _update_scalar(self, x, dx, xd, dxd, ddxd, h):  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _update_batch(self, x, dx, xd, dxd, ddxd, h):  # pragma: no cover - overridden
+        raise NotImplementedError

@@ -1,0 +1,168 @@
+"""Differentiators that estimate the measured rate ``x'`` from a noisy measurement ``x``.
+
+Two filters, both vectorised over a batch of channels (arrays of shape (n,)):
+
+* :class:`DirtyDerivative` -- first-order band-limited derivative
+  ``H(s) = s / (tau s + 1)``, ``tau = 1 / (2 pi f_c)``, discretised with Tustin's rule:
+
+  .. math::
+
+      y_k = \\frac{2\\tau - h}{2\\tau + h} y_{k-1} + \\frac{2}{2\\tau + h}(x_k - x_{k-1})
+
+* :class:`SecondOrderDifferentiator` -- state-variable filter
+  ``p'' = w_n^2 (x - p) - 2 zeta w_n p'``, ``w_n = 2 pi f_c``; it returns the low-passed value
+  ``p`` and rate ``p'`` (roll-off 40 dB/decade on the rate's noise above ``f_c``). The
+  linear system is discretised exactly for a zero-order-held input (matrix exponential,
+  recomputed only when the period changes).
+
+The first sample initialises the state (value = sample, rate = 0), so there is no start-up
+spike. Use :func:`make_rate_filter` with a :class:`RateFilterConfig`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import ConfigMixin, _first, check_positive
+
+__all__ = ["RateFilterConfig", "DirtyDerivative", "SecondOrderDifferentiator", "make_rate_filter"]
+
+
+@dataclass(frozen=True)
+class RateFilterConfig(ConfigMixin):
+    """Configuration of the measured-rate filter."""
+
+    kind: str = "second_order"  # "second_order" or "dirty"
+    cutoff_hz: float = 40.0  # corner frequency f_c [Hz]
+    damping: float = 0.8  # zeta of the second-order filter [-]
+
+    def validate(self) -> str | None:
+        if self.kind not in ("second_order", "dirty"):
+            return f"kind must be 'second_order' or 'dirty', got {self.kind!r}"
+        return _first(check_positive("cutoff_hz", self.cutoff_hz), check_positive("damping", self.damping))
+
+
+class _RateFilter:
+    def __init__(self, n: int | None):
+        self._n = 1 if n is None else int(n)
+        self._scalar = n is None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state; the next sample re-initialises the filter."""
+        self._init = False
+        self._value = np.zeros(self._n)
+        self._rate = np.zeros(self._n)
+
+    def _out(self, a):
+        return float(a[0]) if self._scalar else a.copy()
+
+    @property
+    def value(self):
+        """Filtered measurement [units of x] after the last update."""
+        return self._out(self._value)
+
+    @property
+    def rate(self):
+        """Estimated rate [units of x per s] after the last update."""
+        return self._out(self._rate)
+
+
+class DirtyDerivative(_RateFilter):
+    """First-order band-limited differentiator ``s / (tau s + 1)`` (Tustin).
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        Corner frequency ``f_c`` [Hz]; ``tau = 1/(2 pi f_c)``.
+    n : int, optional
+        Number of channels (None: scalar in, scalar out).
+    """
+
+    def __init__(self, cutoff_hz: float, n: int | None = None):
+        if not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
+            raise ValueError(f"cutoff_hz must be a finite positive number, got {cutoff_hz!r}")
+        self.tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+        super().__init__(n)
+
+    def update(self, x, dt: float):
+        """Feed one sample ``x`` taken ``dt`` [s] after the previous one; return the rate."""
+        x = np.broadcast_to(np.asarray(x, dtype=float), (self._n,))
+        if not self._init:
+            self._value = x.copy()
+            self._rate = np.zeros(self._n)
+            self._init = True
+            return self._out(self._rate)
+        den = 2.0 * self.tau + dt
+        self._rate = ((2.0 * self.tau - dt) / den) * self._rate + (2.0 / den) * (x - self._value)
+        self._value = x.copy()
+        return self._out(self._rate)
+
+
+class SecondOrderDifferentiator(_RateFilter):
+    """Second-order low-pass differentiator (state-variable filter), exact ZOH discretisation.
+
+    .. math::
+
+        \\dot p = v, \\qquad \\dot v = \\omega_n^2 (x - p) - 2 \\zeta \\omega_n v
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        Natural frequency ``f_c = w_n / (2 pi)`` [Hz].
+    damping : float
+        ``zeta`` [-] (0.7-1 gives little overshoot).
+    n : int, optional
+        Number of channels (None: scalar in, scalar out).
+    """
+
+    def __init__(self, cutoff_hz: float, damping: float = 0.8, n: int | None = None):
+        if not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
+            raise ValueError(f"cutoff_hz must be a finite positive number, got {cutoff_hz!r}")
+        if not (math.isfinite(damping) and damping > 0):
+            raise ValueError(f"damping must be a finite positive number, got {damping!r}")
+        self.wn = 2.0 * math.pi * cutoff_hz
+        self.zeta = float(damping)
+        self._dt = None
+        super().__init__(n)
+
+    def _discretise(self, dt: float) -> None:
+        from scipy.linalg import expm
+
+        wn, z = self.wn, self.zeta
+        a = np.array([[0.0, 1.0], [-wn * wn, -2.0 * z * wn]])
+        b = np.array([[0.0], [wn * wn]])
+        m = np.zeros((3, 3))
+        m[:2, :2] = a
+        m[:2, 2:] = b
+        em = expm(m * dt)
+        self._ad = em[:2, :2].copy()
+        self._bd = em[:2, 2].copy()
+        self._dt = dt
+
+    def update(self, x, dt: float):
+        """Feed one sample ``x`` taken ``dt`` [s] after the previous one; return the rate."""
+        x = np.broadcast_to(np.asarray(x, dtype=float), (self._n,))
+        if not self._init:
+            self._value = x.copy()
+            self._rate = np.zeros(self._n)
+            self._init = True
+            return self._out(self._rate)
+        if dt != self._dt:
+            self._discretise(dt)
+        ad, bd = self._ad, self._bd
+        p, v = self._value, self._rate
+        self._value = ad[0, 0] * p + ad[0, 1] * v + bd[0] * x
+        self._rate = ad[1, 0] * p + ad[1, 1] * v + bd[1] * x
+        return self._out(self._rate)
+
+
+def make_rate_filter(config: RateFilterConfig | dict | None = None, n: int | None = None):
+    """Build the rate filter described by ``config`` for ``n`` channels (None: scalar)."""
+    cfg = RateFilterConfig.from_dict(config)
+    if cfg.kind == "dirty":
+        return DirtyDerivative(cfg.cutoff_hz, n=n)
+    return SecondOrderDifferentiator(cfg.cutoff_hz, cfg.damping, n=n)
