@@ -35,7 +35,7 @@ friction_static: 3.0               # breakaway (static) friction F_s [N], >= F_c
 stribeck_velocity: 0.01            # Stribeck velocity v_s [m/s]; typical 5-20 mm/s for cylinder seals
 viscous: 30.0                      # viscous friction sigma2 [N s/m]; notes s.5
 bristle_stiffness: 30000.0         # LuGre sigma0 [N/m]; 0.1 mm pre-sliding at breakaway, RK4-stable at 2.5 m/s
-bristle_damping: 120.0             # LuGre sigma1 [N s/m]; zeta ~0.25 of the bristle mode, < 4 sigma2 F_c/(F_s-F_c)
+bristle_damping: 600.0             # LuGre sigma1 at rest [N s/m]; 2 sqrt(sigma0 m): critically damped sticking
 return_spring_rate: 0.0            # optional return spring, pulls toward l_x = 0 [N/m]; none in the paper
 return_spring_preload: 0.0         # its force at l_x = 0 [N], >= 0
 stop_stiffness: 10000000.0         # end-stop contact stiffness [N/m]; 19 um at full force, RK4-stable

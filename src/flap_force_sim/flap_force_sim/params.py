@@ -84,10 +84,13 @@ class PlantParams:
 
     Notes
     -----
-    Friction is the LuGre model (bristle state ``z``): ``F_f = sigma0 z + sigma1 dz/dt +
-    sigma2 v`` with ``dz/dt = v - sigma0 |v| z / g(v)`` and ``g(v) = F_c + (F_s - F_c)
-    exp(-(v/v_s)^2)``. ``bristle_stiffness = 0`` switches Coulomb/Stribeck friction off
-    (viscous only). See docs/physics.md.
+    Friction is the LuGre model (bristle state ``z``): ``F_f = sigma0 z + sigma1 e(v) dz/dt
+    + sigma2 v`` with ``dz/dt = v - sigma0 |v| z / g(v)``, ``e(v) = exp(-(v/v_s)^2)`` and
+    ``g(v) = F_c + (F_s - F_c) e(v)``. The micro-damping ``sigma1`` fades above the Stribeck
+    speed (Canudas de Wit et al.'s velocity-dependent variant), which keeps the model
+    passive with a critically damped sticking mode. ``bristle_stiffness = 0`` and
+    ``bristle_damping = 0`` switch Coulomb/Stribeck friction off (viscous only). See
+    docs/physics.md.
     """
 
     # --- gas and supply -------------------------------------------------------------
@@ -122,7 +125,7 @@ class PlantParams:
     stribeck_velocity: float = 0.01  # Stribeck velocity v_s [m/s]; typical 5-20 mm/s for cylinder seals
     viscous: float = 30.0            # viscous friction sigma2 [N s/m]; notes s.5
     bristle_stiffness: float = 3.0e4  # LuGre sigma0 [N/m]; 0.1 mm pre-sliding at breakaway, RK4-stable at 2.5 m/s
-    bristle_damping: float = 120.0   # LuGre sigma1 [N s/m]; zeta ~0.25 of the bristle mode, < 4 sigma2 F_c/(F_s-F_c)
+    bristle_damping: float = 600.0   # LuGre sigma1 at rest [N s/m]; 2 sqrt(sigma0 m): critically damped sticking
     return_spring_rate: float = 0.0  # optional return spring, pulls toward l_x = 0 [N/m]; none in the paper
     return_spring_preload: float = 0.0  # its force at l_x = 0 [N], >= 0
     stop_stiffness: float = 1.0e7    # end-stop contact stiffness [N/m]; 19 um at full force, RK4-stable

@@ -23,7 +23,7 @@ Equations (paper Eqs 12-16 as reconstructed in the project's paper notes; docs/p
     contact    d = l_x - (l_surface + w(t) + wear(t)),
                F_c = max(0, C_z(R_jq) d^1.5 + 2 zeta sqrt(k(d) m) d_dot)  for d > 0, else 0
     friction   dz/dt = v - sigma0 |v| z / g(v),   g(v) = F_c + (F_s - F_c) exp(-(v/v_s)^2),
-               F_f = sigma0 z + sigma1 dz/dt + sigma2 v                     (LuGre)
+               F_f = sigma0 z + sigma1 exp(-(v/v_s)^2) dz/dt + sigma2 v    (LuGre)
     slide      m dv/dt = S_q (P3 - P1) - F_f - F_c + m g cos(A) - (F_r0 + k_r l_x) + F_stop
     sensor     dF_s/dt = (F_c + m_t (dv/dt - g cos A) - F_s) / tau_aa,
                sample_k = F_s(t_k) + bias + N(0, sigma^2) at t_k = k / f_s
@@ -272,9 +272,10 @@ def _deriv_vec(t, X, Scmd, c):
     V = c.Vw + c.Sq * l
     dP = (c.nRT * mdot - c.npoly * c.Sq * P * v) / V
     Fc, _ = _contact_vec(t, l, v, c)
-    g = c.Fc + c.dF * np.exp(-(v * v) * c.ivs2)
+    e = np.exp(-(v * v) * c.ivs2)
+    g = c.Fc + c.dF * e
     dz = v - c.s0 * np.abs(v) * z / g
-    Ff = c.s0 * z + c.s1 * dz + c.s2 * v
+    Ff = c.s0 * z + c.s1 * e * dz + c.s2 * v
     pen_lo = np.maximum(-l, 0.0)
     pen_hi = np.maximum(l - c.L, 0.0)
     Fst = (np.maximum(c.kst * pen_lo - c.cst * v, 0.0) * (pen_lo > 0.0)
@@ -360,9 +361,9 @@ def _make_scalar_kernel(q: dict):
                 Fc = 0.0
         else:
             Fc = 0.0
-        g = Fcoul + dF * exp(-v * v * ivs2)
-        dz = v - s0 * abs(v) * z / g
-        F = Sq * (P - P1) - (s0 * z + s1 * dz + s2 * v) - Fc + Fg - (Frs0 + krs * l)
+        e = exp(-v * v * ivs2)
+        dz = v - s0 * abs(v) * z / (Fcoul + dF * e)
+        F = Sq * (P - P1) - (s0 * z + s1 * e * dz + s2 * v) - Fc + Fg - (Frs0 + krs * l)
         if l < 0.0:
             Fst = -kst * l - cst * v
             if Fst > 0.0:
@@ -526,15 +527,16 @@ class PneumaticPlant:
             self._yp = self._X[1].copy()
 
     # ------------------------------------------------------------------ public API
-    def reset(self, gap=0.0, force=None, t0: float = 0.0, seed: int | None = None):
+    def reset(self, gap=None, force=None, t0: float = 0.0, seed: int | None = None):
         """Put every plant at rest at time ``t0``.
 
         Parameters
         ----------
-        gap : float or array_like
+        gap : float or array_like, optional
             Distance of the wheel from the surface [m], >= 0 (0: touching, zero force).
             Used when ``force`` is None: valve spool at full exhaust (the safe state),
-            chamber at atmosphere, bristles relaxed.
+            chamber at atmosphere, bristles relaxed. Default (None): touching, or fully
+            extended (``l_x = stroke``) where the surface lies beyond the stroke.
         force : float or array_like, optional
             Start instead in static equilibrium pressing with this contact force [N]:
             valve open just enough to make up for the leak, chamber pressure
@@ -565,9 +567,11 @@ class PneumaticPlant:
         lc = np.broadcast_to(lc, (self.n,)).astype(float)
         X = np.zeros((NX, self.n))
         if force is None:
+            if gap is None:
+                gap = np.maximum(lc - c.L, 0.0)
             gap = self._bcast(gap, "gap")
             if np.any(gap < 0):
-                raise ValueError(f"gap must be >= 0, got {gap.min()!r}")
+                raise ValueError(f"gap must be >= 0, got {float(gap.min())!r}")
             l0 = lc - gap
             X[0] = -c.k_ex * (c.u_dl - c.u_min)  # spool at full exhaust
             X[1] = c.P1
@@ -575,17 +579,19 @@ class PneumaticPlant:
         else:
             F0 = self._bcast(force, "force")
             if np.any(F0 < 0):
-                raise ValueError(f"force must be >= 0, got {F0.min()!r}")
+                raise ValueError(f"force must be >= 0, got {float(F0.min())!r}")
             l0 = lc + np.array([m.deformation(F0[i], c.R_jq[i])
                                 for i, m in enumerate(self.contact_models)])
             P3 = c.P1 + (F0 - c.Fg + c.Frs0 + c.krs * l0) / c.Sq
             if np.any(P3 < c.P1):
                 i = int(np.argmax(P3 < c.P1))
-                raise ValueError(f"force {F0[i]!r} N of plant {i} is below what gravity alone presses")
+                raise ValueError(f"force {float(F0[i])!r} N of plant {i} is below what gravity "
+                                 f"alone presses")
             phi = _orifice_vec(c.Ps0, P3, c)
             if np.any(phi <= 0.0) or np.any(P3 >= c.Ps0):
                 i = int(np.argmax(P3 >= c.Ps0))
-                raise ValueError(f"force {F0[i]!r} N of plant {i} needs more than the supply pressure")
+                raise ValueError(f"force {float(F0[i])!r} N of plant {i} needs more than the "
+                                 f"supply pressure")
             Sv = c.rho1 * (P3 - c.P1) / (c.dsq * phi)
             X[0] = Sv
             X[1] = P3
@@ -593,8 +599,8 @@ class PneumaticPlant:
             X[5] = F0
         if np.any(l0 < 0.0) or np.any(l0 > c.L):
             i = int(np.argmax((l0 < 0.0) | (l0 > c.L)))
-            raise ValueError(f"start position {l0[i]!r} m of plant {i} is outside the stroke "
-                             f"[0, {c.L[i]!r}] m (check surface_position and gap)")
+            raise ValueError(f"start position {float(l0[i])!r} m of plant {i} is outside the "
+                             f"stroke [0, {float(c.L[i])!r}] m (check surface_position and gap)")
         self._X = X
         self._k = math.floor(t0 * self._fs + 1e-9) + 1
         self._sample()
