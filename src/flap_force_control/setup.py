@@ -24,6 +24,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'recorder = flap_force_control.recorder:main',
+            'analyze_bag = flap_force_control.analyze_bag:main',
+            'controller = flap_force_control.controller_node:main',
             'metrics = flap_force_control.metrics_node:main',
         ],
     },

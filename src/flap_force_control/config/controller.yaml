@@ -1,55 +1,77 @@
-# Force-controller gains (flap_force_control.controllers); SI units: force N, rate N/s, voltage V.
-# Provisional values; tuned against the pneumatic plant in docs/controllers.md.
-deadband:
-  neutral_voltage: 5.0   # valve neutral U0 [V]
-  band: 0.2              # assumed dead-band half-width d_hat [V]
-  smoothing: 0.05        # tanh smoothing eps [V]
-  command_min: 0.0       # [V]
-  command_max: 10.0      # [V]
-rate_filter:
-  kind: second_order     # "second_order" or "dirty"
-  cutoff_hz: 40.0        # [Hz]
-  damping: 0.8           # [-]
-pid:                     # the paper's (conservative) PID
-  kp: 0.02               # [V/N]
-  ki: 0.1                # [V/(N s)]
-  kd: 0.0                # [V s/N]
-  derivative_tau: 0.005  # [s]
-  anti_windup: back_calculation
-  tracking_gain: 20.0    # [1/s]
-pid_tuned:               # PID tuned on the nominal plant (reproduce_paper --tune-pid)
-  kp: 0.05
-  ki: 0.5
-  kd: 0.0
-  derivative_tau: 0.005
-  anti_windup: back_calculation
-  tracking_gain: 20.0
-smc_sgn:
-  c1: 40.0               # [1/s]
-  k: 20000.0             # [N/s^2]
-  tau: 20.0              # [1/s]
-smc_sat:
-  c1: 40.0
-  k: 20000.0
-  tau: 20.0
-  phi: 0.02              # boundary layer relative to S = c1 * force_scale [-]
-  force_scale: 60.0      # [N]
-afsmc:
-  c1: 40.0
-  k: 2000.0
-  tau: 20.0
-  switching: sat
-  phi: 0.02
-  force_scale: 60.0
-  r1: 200000.0           # [1/s^2]
-  r2: 0.0                # [1/(s^2 V^2)]
-  g_min: 1.0             # [N/(s^2 V)]
-  dead_zone: 0.0         # [N/s]
-  sigma: 0.0             # [1/s]
-  inputs: state
-  centres_1: [0.0, 35.0, 70.0, 105.0, 140.0]          # force [N]
-  widths_1: [17.5]
-  centres_2: [-2000.0, -1000.0, 0.0, 1000.0, 2000.0]  # force rate [N/s]
-  widths_2: [500.0]
-  separate_g: true
-  freeze_when_limited: true
+# Defaults of the controller node (flap_force_control/controller), generated from its
+# parameter declarations (flap_force_control.tools.param_yaml): unit and range on each line.
+# ros2 run flap_force_control controller --ros-args --params-file controller.yaml
+# The nominal.* model is the simulated cell's state form at 60 N: identify it on a real cell.
+controller:
+  ros__parameters:
+    controller_type: "afsmc"                  # one of pid|smc_sgn|smc_sat|afsmc
+    rate: 1000.0                              # [Hz] range 10.0..5000.0 (read only)
+    safe_voltage: 0.0                         # [V] range 0.0..10.0
+    tilt_source: "parameter"                  # one of parameter|joint_states
+    tilt_angle: 90.0                          # [deg] range -180.0..180.0
+    a_axis_joint: "A"
+    tool_mass: 0.0                            # [kg] range 0.0..50.0
+    tare_samples: 200                         # [-] range 1..100000
+    frame_id: "tool_contact"                  # (read only)
+    watchdog_timeout: 0.05                    # [s] range 0.001..10.0
+    force_limit: 200.0                        # [N] range 1.0..5000.0
+    stroke_limit: 0.049                       # [m] range 0.0..10.0
+    soft_touch: true
+    approach_force: 5.0                       # [N] range 0.1..500.0
+    contact_threshold: 2.0                    # [N] range 0.01..500.0
+    ramp_rate: 200.0                          # [N/s] range 0.1..100000.0
+    resume_hold: 0.1                          # [s] range 0.0..60.0
+    pid:
+      kp: 0.02                                # [V/N] range 0.0..10.0
+      ki: 0.1                                 # [V/(N s)] range 0.0..1000.0
+      kd: 0.0                                 # [V s/N] range 0.0..1.0
+      derivative_tau: 0.005                   # [s] range 1e-05..1.0
+      anti_windup: "back_calculation"         # one of back_calculation|conditional|none
+      tracking_gain: 20.0                     # [1/s] range 0.0..10000.0
+    smc:
+      c1: 40.0                                # [1/s] range 0.01..10000.0
+      k: 20000.0                              # [N/s^2] range 0.0..100000000.0
+      tau: 20.0                               # [1/s] range 0.0..100000.0
+      phi: 0.02                               # [-] range 1e-06..10.0
+      sat_scale: 0.0                          # [N/s] range 0.0..10000000.0
+      force_scale: 60.0                       # [N] range 0.1..10000.0
+      transfer_time: 0.05                     # [s] range 0.0001..10.0
+    afsmc:
+      c1: 40.0                                # [1/s] range 0.01..10000.0
+      k: 2000.0                               # [N/s^2] range 0.0..100000000.0
+      tau: 20.0                               # [1/s] range 0.0..100000.0
+      switching: "sat"                        # one of sat|sgn
+      phi: 0.02                               # [-] range 1e-06..10.0
+      sat_scale: 0.0                          # [N/s] range 0.0..10000000.0
+      force_scale: 60.0                       # [N] range 0.1..10000.0
+      r1: 200000.0                            # [1/s^2] range 0.0..10000000000.0
+      r2: 0.0                                 # [1/(s^2 V^2)] range 0.0..10000000000.0
+      g_min: 1.0                              # [N/(s^2 V)] range 1e-09..1000000000.0
+      dead_zone: 0.0                          # [N/s] range 0.0..10000000.0
+      sigma: 0.0                              # [1/s] range 0.0..10000.0
+      theta_f_bound: .inf                     # [N/s^2] range 0.0..inf
+      inputs: "state"                         # one of state|error
+      centres_1: [0.0, 35.0, 70.0, 105.0, 140.0]# [N] range 1..None
+      widths_1: [17.5]                        # [N] range 1..None
+      centres_2: [-2000.0, -1000.0, 0.0, 1000.0, 2000.0]# [N/s] range 1..None
+      widths_2: [500.0]                       # [N/s] range 1..None
+      operating_point: 60.0                   # [N] range 0.0..10000.0
+      separate_g: true
+      freeze_when_limited: true
+      transfer_time: 0.05                     # [s] range 0.0001..10.0
+    valve:
+      neutral_voltage: 5.0                    # [V] range 0.0..10.0
+      band: 0.2                               # [V] range 0.0..5.0
+      smoothing: 0.05                         # [V] range 0.0001..5.0
+      command_min: 0.0                        # [V] range 0.0..10.0
+      command_max: 10.0                       # [V] range 0.0..10.0
+    rate_filter:
+      kind: "second_order"                    # one of second_order|dirty
+      cutoff_hz: 40.0                         # [Hz] range 0.1..2000.0
+      damping: 0.8                            # [-] range 0.05..5.0
+    nominal:
+      a1: 120.14761989600252                  # [1/s^2] range -1000000000000.0..1000000000000.0
+      a2: 333.69377619302134                  # [1/s] range -1000000000.0..1000000000.0
+      d: 0.0                                  # [N/s^2] range -1000000000000.0..1000000000000.0
+      g_intake: 262452.3134866468             # [N/(s^2 V)] range 1e-09..1000000000000.0
+      g_exhaust: 109596.68612114106           # [N/(s^2 V)] range 1e-09..1000000000000.0

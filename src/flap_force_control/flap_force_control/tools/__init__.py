@@ -1,0 +1,1 @@
+"""Command-line helpers of flap_force_control."""

@@ -1,0 +1,262 @@
+"""controller node, in process: safety (watchdog, NaN, limits), parameters, bumpless switch, tare."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+import ros_helpers
+
+pytestmark = pytest.mark.ros
+
+
+class Rig:
+    """Controller node plus a peer that plays sensor and setpoint generator at 1 kHz."""
+
+    def __init__(self, context, overrides=()):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from flap_force_msgs.msg import ControllerState, ForceSetpoint, ValveCommand
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+
+        from flap_force_control.controller_node import ControllerNode
+        from flap_force_sim import ros_common as rc
+
+        self.node = ControllerNode(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in dict(overrides).items()])
+        self.peer = Node('controller_test_peer', context=context)
+        self.force = None          # value the fake sensor publishes (None: silent)
+        self.commands, self.states, self.diags = [], [], []
+        self.peer.create_subscription(ValveCommand, 'valve_command', self.commands.append,
+                                      rc.SENSOR_QOS)
+        self.peer.create_subscription(ControllerState, 'controller_state', self.states.append,
+                                      rc.SENSOR_QOS)
+        self.peer.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append,
+                                      rc.DIAGNOSTICS_QOS)
+        self.force_pub = self.peer.create_publisher(WrenchStamped, 'force', rc.SENSOR_QOS)
+        self.sp_pub = self.peer.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
+        self.peer.create_timer(1e-3, self._publish_force)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.peer)
+        self._WrenchStamped = WrenchStamped
+        self._ForceSetpoint = ForceSetpoint
+
+    def _publish_force(self):
+        if self.force is not None:
+            m = self._WrenchStamped()
+            m.header.stamp = self.peer.get_clock().now().to_msg()
+            m.wrench.force.z = float(self.force)
+            self.force_pub.publish(m)
+
+    def setpoint(self, force):
+        m = self._ForceSetpoint()
+        m.force = float(force)
+        self.sp_pub.publish(m)
+
+    def spin(self, predicate, timeout):
+        return ros_helpers.spin_until(self.ex, predicate, timeout)
+
+    def spin_for(self, seconds):
+        import time
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.001)
+
+    def errors(self, name):
+        return [s for a in self.diags for s in a.status if s.level == b'\x02' and name in s.message]
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+
+
+@pytest.fixture
+def rig(ros_context):
+    r = Rig(ros_context)
+    yield r
+    r.close()
+
+
+def test_without_sensor_the_valve_is_safe_and_says_so(rig):
+    assert rig.spin(lambda: len(rig.commands) > 20 and rig.errors('stale_force'), 5)
+    assert all(c.safe_state and c.voltage == 0.0 and c.fault == 'stale_force'
+               for c in rig.commands[-10:])
+
+
+def test_soft_touch_engages_and_pushes_towards_the_surface(rig):
+    rig.force = 0.0
+    rig.setpoint(60.0)
+    assert rig.spin(lambda: rig.node.last_mode == 'approach', 5), rig.node.last_mode
+    rig.spin_for(0.2)
+    st = rig.states[-1]
+    assert not st.safe_state and st.controller == 'afsmc'
+    assert 0.0 < st.reference <= 5.0 + 1e-9  # approach force, not the 60 N setpoint
+    assert rig.commands[-1].voltage > 5.0    # intake: the cylinder pushes
+
+
+@pytest.mark.parametrize('bad, fault', [(math.nan, 'non_finite_force'),
+                                        (math.inf, 'non_finite_force'),
+                                        (500.0, 'force_limit')])
+def test_bad_measurement_gives_safe_state_and_diagnostic(rig, bad, fault):
+    rig.force = 20.0
+    rig.setpoint(20.0)
+    assert rig.spin(lambda: rig.node.last_mode in ('ramp', 'track'), 5)
+    rig.force = bad
+    assert rig.spin(lambda: rig.commands and rig.commands[-1].safe_state
+                    and rig.commands[-1].fault == fault, 2)
+    assert rig.commands[-1].voltage == 0.0
+    assert rig.spin(lambda: rig.errors(fault), 2)
+    # healthy again: resumes after the hold, through the ramp (not straight to the setpoint)
+    rig.force = 20.0
+    assert rig.spin(lambda: rig.node.last_mode in ('approach', 'ramp', 'track'), 3)
+    assert rig.spin(lambda: not rig.commands[-1].safe_state, 2)
+
+
+def test_stale_sensor_gives_safe_state_within_watchdog(rig):
+    import time
+    rig.force = 20.0
+    rig.setpoint(20.0)
+    assert rig.spin(lambda: rig.node.last_mode in ('ramp', 'track'), 5)
+    rig.force = None
+    t0 = time.monotonic()
+    assert rig.spin(lambda: rig.node.last_fault == 'stale_force', 2)
+    # watchdog 50 ms; generous bound for a shared machine
+    assert time.monotonic() - t0 < 0.5
+    assert rig.spin(lambda: rig.commands[-1].safe_state and rig.errors('stale_force'), 2)
+
+
+def test_bad_parameters_refused_with_reason_and_node_keeps_publishing(rig):
+    from rclpy.parameter import Parameter
+    node = rig.node
+    res = node.set_parameters([Parameter('contact_threshold', value=50.0)])[0]
+    assert not res.successful and 'contact_threshold' in res.reason and 'approach_force' in res.reason
+    assert node.get_parameter('contact_threshold').value == 2.0
+    assert node.supervisor.config.contact_threshold == 2.0
+    res = node.set_parameters([Parameter('afsmc.widths_1', value=[1.0, 2.0])])[0]
+    assert not res.successful and res.reason, res
+    res = node.set_parameters([Parameter('controller_type', value='lqr')])[0]
+    assert not res.successful and 'lqr' in res.reason
+    res = node.set_parameters([Parameter('valve.command_min', value=9.0),
+                               Parameter('valve.command_max', value=8.0)])[0]
+    assert not res.successful
+    res = node.set_parameters([Parameter('afsmc.c1', value=25.0)])[0]
+    assert res.successful and node.law.config.c1 == 25.0
+    n = len(rig.commands)
+    assert rig.spin(lambda: len(rig.commands) > n + 50, 3)
+
+
+@pytest.mark.parametrize('start, target', [('afsmc', 'pid'), ('pid', 'smc_sat'),
+                                           ('smc_sgn', 'afsmc')])
+def test_switch_at_runtime_is_bumpless(ros_context, start, target):
+    from rclpy.parameter import Parameter
+    rig = Rig(ros_context, {'controller_type': start})
+    try:
+        rig.force = 30.0
+        rig.setpoint(30.0)
+        assert rig.spin(lambda: rig.node.last_mode == 'track', 5)
+        rig.spin_for(0.3)
+        before = rig.node.last_command
+        res = rig.node.set_parameters([Parameter('controller_type', value=target)])[0]
+        assert res.successful
+        n = rig.node.loop_count
+        assert rig.spin(lambda: rig.node.loop_count > n, 2)
+        after = rig.node.last_command
+        assert rig.states[-1].controller == target or rig.node.values['controller_type'] == target
+        assert abs(after - before) < 0.3, (before, after)   # stated bound: 0.3 V
+    finally:
+        rig.close()
+
+
+def test_tare_removes_offset_and_is_refused_while_engaged(rig):
+    from std_srvs.srv import Trigger
+    rig.force = 3.0   # wheel off the part, sensor offset 3 N
+    client = rig.peer.create_client(Trigger, '/controller/tare')
+    assert rig.spin(lambda: client.service_is_ready() and len(rig.node._raw) >= 200, 5)
+    fut = client.call_async(Trigger.Request())
+    assert rig.spin(fut.done, 5)
+    assert fut.result().success, fut.result().message
+    assert abs(rig.node.tare_offset - 3.0) < 1e-9
+    rig.setpoint(20.0)
+    assert rig.spin(lambda: rig.node.last_mode in ('approach', 'ramp'), 5)
+    assert abs(rig.states[-1].measured) < 1e-9
+    fut = client.call_async(Trigger.Request())
+    assert rig.spin(fut.done, 5)
+    assert not fut.result().success and 'engaged' in fut.result().message
+
+
+def test_gravity_compensation_from_joint_states(ros_context):
+    from sensor_msgs.msg import JointState
+    rig = Rig(ros_context, {'tool_mass': 1.0, 'tilt_source': 'joint_states'})
+    try:
+        pub = rig.peer.create_publisher(JointState, 'joint_states', 10)
+        rig.force = -9.80665  # hanging straight down (A = 0): the sensor sees -m g
+        js = JointState(name=['X', 'A'], position=[0.0, 0.0])
+        assert rig.spin(lambda: (pub.publish(js), rig.node._joint_tilt == 0.0)[1], 3)
+        assert rig.spin(lambda: rig.states and abs(rig.states[-1].measured) < 1e-9, 3)
+    finally:
+        rig.close()
+
+
+def test_shipped_yaml_matches_declarations():
+    from flap_force_control.controller_node import _specs
+    from flap_force_control.tools.param_yaml import load_flat
+    path = ros_helpers.ROOT / 'src' / 'flap_force_control' / 'config' / 'controller.yaml'
+    flat = load_flat(path, 'controller')
+    specs = {s.name: s.default for s in _specs()}
+    assert set(flat) == set(specs)
+    for name, default in specs.items():
+        if isinstance(default, float):
+            assert flat[name] == pytest.approx(default, rel=1e-12), name
+        elif isinstance(default, list):
+            assert [float(x) for x in flat[name]] == pytest.approx(default), name
+        else:
+            assert flat[name] == default, name
+
+
+def test_installed_executable_takes_params_file_and_parameter_services(domain_id, ros_context,
+                                                                       tmp_path):
+    """Start the installed controller with a params file; change and refuse gains over the
+    parameter services, as `ros2 param set` does."""
+    import signal
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    src = (ros_helpers.ROOT / 'src' / 'flap_force_control' / 'config' / 'controller.yaml').read_text()
+    params = tmp_path / 'controller.yaml'
+    params.write_text(src.replace('controller_type: "afsmc"', 'controller_type: "pid"'))
+    proc = ros_helpers.start('flap_force_control', 'controller', domain_id,
+                             ['--ros-args', '--params-file', str(params)])
+    node = Node('param_client_test', context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    try:
+        client = AsyncParameterClient(node, 'controller')
+        assert ros_helpers.spin_until(ex, lambda: client.services_are_ready(), 20), \
+            proc.stdout.read() if proc.poll() is not None else 'no parameter services'
+        fut = client.get_parameters(['controller_type', 'pid.kp'])
+        assert ros_helpers.spin_until(ex, fut.done, 5)
+        assert fut.result().values[0].string_value == 'pid'
+        fut = client.set_parameters([Parameter('pid.kp', value=0.05)])
+        assert ros_helpers.spin_until(ex, fut.done, 5)
+        assert fut.result().results[0].successful
+        fut = client.set_parameters([Parameter('pid.kp', value=-1.0)])
+        assert ros_helpers.spin_until(ex, fut.done, 5)
+        r = fut.result().results[0]
+        assert not r.successful and r.reason
+        fut = client.get_parameters(['pid.kp'])
+        assert ros_helpers.spin_until(ex, fut.done, 5)
+        assert fut.result().values[0].double_value == 0.05
+        assert proc.poll() is None
+    finally:
+        out = ros_helpers.stop(proc, signal.SIGINT)
+        ex.shutdown()
+        node.destroy_node()
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out, out
