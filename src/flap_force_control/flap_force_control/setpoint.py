@@ -1,0 +1,766 @@
+"""Force setpoint core: reference profiles, curvature-to-force strategies, reference filter.
+
+ROS-free, numpy only (plus the contact model of ``flap_force_sim``). SI inside:
+N, N/s, N/s^2, s, m, m/s, Pa. Only :class:`SetpointSample` carries the path's arc
+length and curvature radius in mm, as the ``ForceSetpoint`` message does.
+
+Profiles (each ``evaluate(t) -> (F, dF/dt, d2F/dt2)``, vectorised over ``t``):
+
+* :class:`StepProfile`: ``F = F_0 + (F_1 - F_0) S((t - t_0)/T_r)`` with the quintic
+  smooth step ``S(x) = 10x^3 - 15x^4 + 6x^5`` on [0, 1] (C2: force, rate and
+  acceleration are continuous and bounded); ``T_r = 0`` is an ideal step (reported
+  derivatives 0).
+* :class:`SineProfile`: ``F = F_p + A sin(2 pi f (t - t_0) + phi)``; refuses
+  ``F_p < A`` (a contact force cannot pull) unless ``allow_negative``.
+* :class:`RampProfile`: linear from ``F_0`` to ``F_1`` over ``[t_0, t_0 + T]``
+  (kinks at both ends: pass it through :class:`ReferenceFilter` if that matters).
+* :class:`ConstantProfile`.
+* the path profile :class:`PathSetpoint` (``evaluate`` and ``at_time``).
+
+Strategies (:class:`ForceStrategy`), from the signed workpiece radius ``R_jq``,
+with ``1/R_bg = 1/R_b + 1/R_jq`` and ``F_ref`` the force on a flat surface:
+
+* ``constant_force``:    ``F = F_ref``
+* ``constant_pressure``: ``F = F_ref (R_bg / R_b)^2``  (Preston: even removal)
+* ``constant_infeed``:   ``F = C_z(R_jq) d_ref^1.5``, ``d_ref = (F_ref / C_z(inf))^(2/3)``,
+  i.e. ``F = F_ref sqrt(R_bg / R_b)``
+
+Reference filter (:class:`ReferenceFilter`), a critically damped second-order
+filter with rate and acceleration limits::
+
+    e = r - x
+    v_des = sign(e) min(rate_max, (w/2)|e|, sqrt(accel_max |e|))
+    a = clip(2 w (v_des - v), -accel_max, accel_max)
+    dv/dt = a,  dx/dt = v
+
+Unsaturated it is ``x'' + 2 w x' + w^2 x = w^2 r`` (double pole at ``-w``); ``|v| <=
+rate_max`` and ``|a| <= accel_max`` hold by construction, ``v`` is continuous, and
+``a`` is continuous wherever ``r`` is. Its lag on a ramp is ``2/w``; the ``preview``
+of :class:`PathSetpoint` can compensate it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from numbers import Real
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+
+from flap_force_sim.contact import ContactModel
+
+from .path import MM, PolishPath, ProgressTracker
+
+__all__ = [
+    "SetpointSample",
+    "StepProfile",
+    "SineProfile",
+    "RampProfile",
+    "ConstantProfile",
+    "profile_from_dict",
+    "ForceStrategy",
+    "ForceLimits",
+    "ReferenceFilter",
+    "filter_offline",
+    "PathSetpoint",
+    "smoothstep5",
+]
+
+
+def _out(x):
+    x = np.asarray(x)
+    return x[()] if x.ndim == 0 else x
+
+
+class SetpointSample(NamedTuple):
+    """One setpoint (fields scalars or arrays of equal shape).
+
+    Attributes
+    ----------
+    force : float or ndarray
+        Desired normal force [N].
+    force_rate : float or ndarray
+        Its first time derivative [N/s].
+    force_accel : float or ndarray
+        Its second time derivative [N/s^2].
+    arc_length_mm : float or ndarray
+        Arc length along the path at the contact point [mm] (0 without a path).
+    curvature_radius_mm : float or ndarray
+        Signed workpiece radius at the contact point [mm], > 0 convex, < 0 concave,
+        ``inf`` flat or no path.
+    """
+
+    force: Any
+    force_rate: Any
+    force_accel: Any
+    arc_length_mm: Any
+    curvature_radius_mm: Any
+
+
+# --------------------------------------------------------------------------------------
+# frozen-dataclass configuration helpers
+# --------------------------------------------------------------------------------------
+class _Config:
+    """Mixin: numeric coercion, validation in ``__post_init__``, strict loaders."""
+
+    _optional: tuple = ()   # fields that may be None
+    _strings: tuple = ()    # fields that are strings
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, Real) and not isinstance(v, bool):
+                object.__setattr__(self, f.name, float(v))
+        reason = self.validate()
+        if reason is not None:
+            raise ValueError(reason)
+
+    def _check_types(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in self._strings:
+                if not isinstance(v, str):
+                    return f"{f.name} must be a string, got {v!r}"
+                continue
+            if v is None and f.name in self._optional:
+                continue
+            if isinstance(v, bool) and f.type in ("bool", bool):
+                continue
+            if isinstance(v, bool) or not isinstance(v, Real):
+                return f"{f.name} must be a real number, got {v!r}"
+            if math.isnan(v):
+                return f"{f.name} must not be NaN"
+        return None
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]):
+        """Build from a mapping; missing keys take defaults, unknown keys are refused.
+
+        Raises
+        ------
+        ValueError
+            Naming unknown keys, or the validation failure.
+        """
+        if not isinstance(d, Mapping):
+            raise ValueError(f"{cls.__name__}: expected a mapping, got {type(d).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(str(k) for k in d if k not in known)
+        if unknown:
+            raise ValueError(f"{cls.__name__}: unknown key(s) {', '.join(unknown)} "
+                             f"(known: {', '.join(sorted(known))})")
+        return cls(**dict(d))
+
+    @classmethod
+    def from_yaml(cls, path):
+        """Load from a YAML file holding a flat mapping of the fields (SI units)."""
+        import yaml
+
+        with open(path, "r", encoding="utf-8") as fh:
+            data = yaml.safe_load(fh) or {}
+        try:
+            return cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+    def to_dict(self) -> dict:
+        """Field name -> value."""
+        return dataclasses.asdict(self)
+
+
+# --------------------------------------------------------------------------------------
+# profiles
+# --------------------------------------------------------------------------------------
+def smoothstep5(x):
+    """Quintic smooth step and its first two derivatives with respect to x.
+
+    ``S(x) = 10x^3 - 15x^4 + 6x^5`` on [0, 1], 0 below, 1 above; ``S'``, ``S''``
+    vanish at both ends.
+
+    Parameters
+    ----------
+    x : array_like
+        Normalised time [-].
+
+    Returns
+    -------
+    (S, dS, ddS) : tuple of ndarray
+    """
+    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
+    S = x ** 3 * (10.0 + x * (-15.0 + 6.0 * x))
+    dS = 30.0 * x ** 2 * (1.0 - x) ** 2
+    ddS = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x)
+    return S, dS, ddS
+
+
+@dataclass(frozen=True)
+class StepProfile(_Config):
+    """Step from ``initial`` to ``amplitude`` at ``start_time``, optionally smooth.
+
+    ``F = F_0 + (F_1 - F_0) S((t - t_0) / T_r)``, S the quintic smooth step
+    (:func:`smoothstep5`), so ``max |dF/dt| = 1.875 |F_1 - F_0| / T_r`` and
+    ``max |d2F/dt2| = 5.774 |F_1 - F_0| / T_r^2``. With ``rise_time = 0`` the step is
+    ideal and the reported derivatives are 0.
+    """
+
+    amplitude: float = 60.0    # force after the step [N]
+    start_time: float = 0.0    # start of the step [s]
+    rise_time: float = 0.0     # duration of the smooth rise, 0 = ideal step [s]
+    initial: float = 0.0       # force before the step [N]
+
+    def validate(self):
+        """Return None when valid, otherwise the reason (str)."""
+        r = self._check_types()
+        if r:
+            return r
+        for n in ("amplitude", "start_time", "rise_time", "initial"):
+            if not math.isfinite(getattr(self, n)):
+                return f"{n} must be finite"
+        if self.rise_time < 0:
+            return f"rise_time must be >= 0, got {self.rise_time!r}"
+        if self.amplitude < 0 or self.initial < 0:
+            return "amplitude and initial must be >= 0 N (a contact force cannot pull)"
+        return None
+
+    def evaluate(self, t):
+        """Force and derivatives at time t.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time [s].
+
+        Returns
+        -------
+        (F, dF, ddF) : tuple
+            [N], [N/s], [N/s^2].
+        """
+        t = np.asarray(t, dtype=float)
+        dF0 = self.amplitude - self.initial
+        if self.rise_time == 0.0:
+            F = np.where(t >= self.start_time, self.amplitude, self.initial)
+            z = np.zeros_like(t)
+            return _out(F), _out(z), _out(z.copy())
+        S, dS, ddS = smoothstep5((t - self.start_time) / self.rise_time)
+        return (_out(self.initial + dF0 * S), _out(dF0 * dS / self.rise_time),
+                _out(dF0 * ddS / self.rise_time ** 2))
+
+
+@dataclass(frozen=True)
+class SineProfile(_Config):
+    """Sine about a preload, ``F = F_p + A sin(2 pi f (t - t_0) + phi)``.
+
+    The paper's ``60 sin(pi t)`` goes negative, which a contact force cannot; the
+    default runs it as a deviation about 70 N (10..130 N). ``allow_negative`` lifts
+    the check (to reproduce the paper's raw reference).
+    """
+
+    preload: float = 70.0       # mean force [N]
+    amplitude: float = 60.0     # amplitude [N]
+    frequency: float = 0.5      # frequency [Hz]
+    phase: float = 0.0          # phase at start_time [rad]
+    start_time: float = 0.0     # time origin [s]
+    allow_negative: bool = False  # accept preload < amplitude
+
+    def validate(self):
+        """Return None when valid, otherwise the reason (str)."""
+        r = self._check_types()
+        if r:
+            return r
+        for n in ("preload", "amplitude", "frequency", "phase", "start_time"):
+            if not math.isfinite(getattr(self, n)):
+                return f"{n} must be finite"
+        if self.frequency <= 0:
+            return f"frequency must be > 0 Hz, got {self.frequency!r}"
+        if self.amplitude < 0:
+            return f"amplitude must be >= 0, got {self.amplitude!r}"
+        if not self.allow_negative and self.preload - self.amplitude < 0:
+            return (f"preload ({self.preload!r} N) below amplitude ({self.amplitude!r} N) "
+                    "makes the force negative; raise the preload or set allow_negative")
+        return None
+
+    def evaluate(self, t):
+        """Force and derivatives at time t [s]; returns ([N], [N/s], [N/s^2])."""
+        w = 2.0 * math.pi * self.frequency
+        ph = w * (np.asarray(t, dtype=float) - self.start_time) + self.phase
+        s, c = np.sin(ph), np.cos(ph)
+        return (_out(self.preload + self.amplitude * s), _out(self.amplitude * w * c),
+                _out(-self.amplitude * w * w * s))
+
+
+@dataclass(frozen=True)
+class RampProfile(_Config):
+    """Linear ramp from ``initial`` to ``final`` over ``[start_time, start_time + duration]``.
+
+    dF/dt jumps at both ends (d2F/dt2 reported 0); use :class:`ReferenceFilter` or a
+    smooth step where that matters.
+    """
+
+    initial: float = 0.0      # force before the ramp [N]
+    final: float = 60.0       # force after the ramp [N]
+    start_time: float = 0.0   # ramp start [s]
+    duration: float = 1.0     # ramp duration [s], > 0
+
+    def validate(self):
+        """Return None when valid, otherwise the reason (str)."""
+        r = self._check_types()
+        if r:
+            return r
+        for n in ("initial", "final", "start_time", "duration"):
+            if not math.isfinite(getattr(self, n)):
+                return f"{n} must be finite"
+        if self.duration <= 0:
+            return f"duration must be > 0 s, got {self.duration!r}"
+        if self.initial < 0 or self.final < 0:
+            return "initial and final must be >= 0 N"
+        return None
+
+    def evaluate(self, t):
+        """Force and derivatives at time t [s]; returns ([N], [N/s], [N/s^2])."""
+        t = np.asarray(t, dtype=float)
+        x = (t - self.start_time) / self.duration
+        inside = (x >= 0.0) & (x < 1.0)
+        F = self.initial + (self.final - self.initial) * np.clip(x, 0.0, 1.0)
+        dF = np.where(inside, (self.final - self.initial) / self.duration, 0.0)
+        return _out(F), _out(dF), _out(np.zeros_like(F))
+
+
+@dataclass(frozen=True)
+class ConstantProfile(_Config):
+    """Constant force."""
+
+    force: float = 60.0  # force [N], >= 0
+
+    def validate(self):
+        """Return None when valid, otherwise the reason (str)."""
+        r = self._check_types()
+        if r:
+            return r
+        if not (math.isfinite(self.force) and self.force >= 0):
+            return f"force must be finite and >= 0, got {self.force!r}"
+        return None
+
+    def evaluate(self, t):
+        """Force and derivatives at time t [s]; returns ([N], [N/s], [N/s^2])."""
+        z = np.zeros_like(np.asarray(t, dtype=float))
+        return _out(z + self.force), _out(z), _out(z.copy())
+
+
+_PROFILES = {"step": StepProfile, "sine": SineProfile, "ramp": RampProfile,
+             "constant": ConstantProfile}
+
+
+def profile_from_dict(d: Mapping[str, Any]):
+    """Build a profile from ``{"type": "step"|"sine"|"ramp"|"constant", ...fields}``.
+
+    Raises
+    ------
+    ValueError
+        Unknown type or key, or invalid values.
+    """
+    d = dict(d)
+    kind = d.pop("type", None)
+    if kind not in _PROFILES:
+        raise ValueError(f"profile type must be one of {', '.join(_PROFILES)}, got {kind!r}")
+    return _PROFILES[kind].from_dict(d)
+
+
+# --------------------------------------------------------------------------------------
+# strategy and limits
+# --------------------------------------------------------------------------------------
+_MODES = ("constant_force", "constant_pressure", "constant_infeed")
+
+
+@dataclass(frozen=True)
+class ForceStrategy(_Config):
+    """How the setpoint follows the workpiece curvature.
+
+    ``force_ref`` is the force on a flat surface; it fixes the mean pressure
+    (``constant_pressure``) or the infeed (``constant_infeed``) unless ``pressure``
+    or ``infeed`` is given explicitly. Formulas in the module docstring.
+    """
+
+    mode: str = "constant_pressure"   # constant_force | constant_pressure | constant_infeed
+    force_ref: float = 60.0           # force on a flat surface [N], > 0
+    pressure: float | None = None     # mean contact pressure, constant_pressure only [Pa]
+    infeed: float | None = None       # infeed, constant_infeed only [m]
+
+    _optional = ("pressure", "infeed")
+    _strings = ("mode",)
+
+    def validate(self):
+        """Return None when valid, otherwise the reason (str)."""
+        r = self._check_types()
+        if r:
+            return r
+        if self.mode not in _MODES:
+            return f"mode must be one of {', '.join(_MODES)}, got {self.mode!r}"
+        if not (math.isfinite(self.force_ref) and self.force_ref > 0):
+            return f"force_ref must be finite and > 0 N, got {self.force_ref!r}"
+        for n, m in (("pressure", "constant_pressure"), ("infeed", "constant_infeed")):
+            v = getattr(self, n)
+            if v is None:
+                continue
+            if self.mode != m:
+                return f"{n} applies to mode {m} only (mode is {self.mode})"
+            if not (math.isfinite(v) and v > 0):
+                return f"{n} must be finite and > 0, got {v!r}"
+        return None
+
+    def reference_pressure(self, model: ContactModel) -> float:
+        """Mean contact pressure of the constant-pressure strategy [Pa]."""
+        if self.pressure is not None:
+            return self.pressure
+        return float(model.pressure_at_force(self.force_ref, np.inf))
+
+    def reference_infeed(self, model: ContactModel) -> float:
+        """Infeed of the constant-infeed strategy [m]."""
+        if self.infeed is not None:
+            return self.infeed
+        return float(model.deformation(self.force_ref, np.inf))
+
+    def target_force(self, model: ContactModel, R_jq):
+        """Unlimited target force for signed workpiece radii.
+
+        Parameters
+        ----------
+        model : ContactModel
+            Contact model.
+        R_jq : float or array_like
+            Signed workpiece radius [m] (polishable: see ``ContactModel.clip_radius``).
+
+        Returns
+        -------
+        float or ndarray
+            Force [N].
+        """
+        R = np.asarray(R_jq, dtype=float)
+        if self.mode == "constant_force":
+            model.effective_radius(R)  # same input checks as the other modes
+            return _out(np.full(R.shape, self.force_ref))
+        if self.mode == "constant_pressure":
+            return model.force_for_pressure(self.reference_pressure(model), R)
+        return model.force(self.reference_infeed(model), R)
+
+
+@dataclass(frozen=True)
+class ForceLimits(_Config):
+    """Limits of the force setpoint and the reference filter's bandwidth."""
+
+    f_min: float = 10.0       # smallest force while in contact [N], >= 0
+    f_max: float = 120.0      # largest force [N], > f_min
+    rate_max: float = 200.0   # largest |dF/dt| [N/s], > 0
+    accel_max: float = 2000.0  # largest |d2F/dt2| [N/s^2], > 0
+    bandwidth: float = 20.0   # reference filter's double pole w [rad/s], > 0
+
+    def validate(self):
+        """Return None when valid, otherwise the reason (str)."""
+        r = self._check_types()
+        if r:
+            return r
+        for n in ("f_min", "f_max", "rate_max", "accel_max", "bandwidth"):
+            if not math.isfinite(getattr(self, n)):
+                return f"{n} must be finite"
+        if self.f_min < 0:
+            return f"f_min must be >= 0 N, got {self.f_min!r}"
+        if self.f_max <= self.f_min:
+            return f"f_max ({self.f_max!r} N) must exceed f_min ({self.f_min!r} N)"
+        for n in ("rate_max", "accel_max", "bandwidth"):
+            if getattr(self, n) <= 0:
+                return f"{n} must be > 0, got {getattr(self, n)!r}"
+        return None
+
+    def clip(self, F):
+        """Clip forces to ``[f_min, f_max]`` [N]."""
+        return _out(np.clip(np.asarray(F, dtype=float), self.f_min, self.f_max))
+
+
+# --------------------------------------------------------------------------------------
+# reference filter
+# --------------------------------------------------------------------------------------
+class ReferenceFilter:
+    """Rate- and acceleration-limited critically damped 2nd-order reference filter.
+
+    Law in the module docstring. Stateful, one :meth:`step` per control period
+    (plain float arithmetic, a few microseconds per call, fine at 1 kHz). Large
+    steps ``dt`` are split internally so that ``2 w dt_sub <= 0.5``.
+
+    Parameters
+    ----------
+    limits : ForceLimits
+        Uses ``rate_max``, ``accel_max`` and ``bandwidth``.
+    x0 : float
+        Initial output [N].
+    """
+
+    def __init__(self, limits: ForceLimits | None = None, x0: float = 0.0):
+        self.limits = ForceLimits() if limits is None else limits
+        self.reset(x0)
+
+    def reset(self, x0: float = 0.0, v0: float = 0.0):
+        """Set the state: output x0 [N], rate v0 [N/s], acceleration 0."""
+        if not (math.isfinite(x0) and math.isfinite(v0)):
+            raise ValueError(f"filter state must be finite, got {x0!r}, {v0!r}")
+        self.x = float(x0)
+        self.v = float(np.clip(v0, -self.limits.rate_max, self.limits.rate_max))
+        self.a = 0.0
+
+    def step(self, r: float, dt: float):
+        """Advance by ``dt`` toward the reference ``r``.
+
+        Parameters
+        ----------
+        r : float
+            Reference (target) force [N], held over the step.
+        dt : float
+            Time step [s], > 0.
+
+        Returns
+        -------
+        (x, v, a) : tuple of float
+            Filtered force [N], rate [N/s], acceleration [N/s^2].
+        """
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        r = float(r)
+        if not math.isfinite(r):
+            raise ValueError(f"reference must be finite, got {r!r}")
+        lim = self.limits
+        w, vmax, amax = lim.bandwidth, lim.rate_max, lim.accel_max
+        n = max(1, math.ceil(4.0 * w * dt))
+        h = dt / n
+        x, v, a = self.x, self.v, self.a
+        for _ in range(n):
+            e = r - x
+            ae = abs(e)
+            vd = min(vmax, 0.5 * w * ae, math.sqrt(amax * ae))
+            vd = vd if e >= 0.0 else -vd
+            a = 2.0 * w * (vd - v)
+            a = amax if a > amax else (-amax if a < -amax else a)
+            v_new = v + a * h
+            v_new = vmax if v_new > vmax else (-vmax if v_new < -vmax else v_new)
+            x += 0.5 * (v + v_new) * h
+            v = v_new
+        self.x, self.v, self.a = x, v, a
+        return x, v, a
+
+
+def filter_offline(r, dt: float, limits: ForceLimits | None = None, x0=None, v0: float = 0.0):
+    """Run :class:`ReferenceFilter` over a sampled reference.
+
+    Parameters
+    ----------
+    r : array_like, shape (N,)
+        Reference at ``t_k = k dt`` [N].
+    dt : float
+        Sample period [s].
+    limits : ForceLimits, optional
+    x0 : float, optional
+        Initial output [N]; default ``r[0]``.
+    v0 : float
+        Initial rate [N/s].
+
+    Returns
+    -------
+    (x, v, a) : tuple of ndarray, shape (N,)
+        Output, rate and acceleration at ``t_k``; sample 0 is the initial state.
+    """
+    r = np.asarray(r, dtype=float).reshape(-1)
+    if r.size == 0:
+        z = np.zeros(0)
+        return z, z.copy(), z.copy()
+    f = ReferenceFilter(limits, float(r[0]) if x0 is None else float(x0))
+    f.reset(f.x, v0)
+    x = np.empty_like(r)
+    v = np.empty_like(r)
+    a = np.empty_like(r)
+    x[0], v[0], a[0] = f.x, f.v, f.a
+    rl = r.tolist()
+    for k in range(1, r.size):
+        x[k], v[k], a[k] = f.step(rl[k - 1], dt)
+    return x, v, a
+
+
+# --------------------------------------------------------------------------------------
+# path setpoint
+# --------------------------------------------------------------------------------------
+class PathSetpoint:
+    """Force setpoint along a polishing path from curvature, strategy and limits.
+
+    Target along the path: ``F_t(s) = clip(strategy(R_c(s)), f_min, f_max)`` with
+    ``R_c`` the path's signed radius clipped to polishable values
+    (``ContactModel.clip_radius(R, min_concave_ratio)``). The setpoint is ``F_t``
+    passed through :class:`ReferenceFilter` in time.
+
+    Two ways to advance along the path:
+
+    * :meth:`at_time` / :meth:`evaluate`: progress from the feed, ``s(t)`` with
+      ``t(s) = int ds / v(s)`` from ``start_time`` on; precomputed once at ``dt`` and
+      interpolated (vectorised, repeatable).
+    * :meth:`at_position`: progress from measured positions (monotone, bounded
+      forward window); runs the filter online, one step per call (stateful).
+
+    ``preview`` [s] evaluates the target ahead (at ``s(t + preview)``, or ``s + v
+    preview``); ``2 / bandwidth`` compensates the filter's lag on ramps.
+
+    Parameters
+    ----------
+    path : PolishPath
+    model : ContactModel, optional
+    strategy : ForceStrategy, optional
+    limits : ForceLimits, optional
+    feed : float, optional
+        Feed [m/s] where the path has no feed column.
+    start_time : float
+        Time the contact point is at the path start [s].
+    preview : float
+        Lead time [s], >= 0.
+    dt : float
+        Period of the offline trajectory and of online steps without time [s].
+    min_concave_ratio : float
+        Concave radii are clipped to at least this multiple of R_b [-], > 1.
+    window : float
+        Forward search window of :meth:`at_position` [m].
+    offset : float
+        Offset along the normal of the tracked position from the contact point [m]
+        (``R_b`` for the wheel centre).
+    """
+
+    def __init__(self, path: PolishPath, model: ContactModel | None = None,
+                 strategy: ForceStrategy | None = None, limits: ForceLimits | None = None,
+                 *, feed: float | None = None, start_time: float = 0.0, preview: float = 0.0,
+                 dt: float = 1e-3, min_concave_ratio: float = 1.25, window: float = 5e-3,
+                 offset: float = 0.0):
+        if not isinstance(path, PolishPath):
+            raise TypeError("path must be a PolishPath")
+        for n, v in (("start_time", start_time), ("preview", preview), ("dt", dt)):
+            if not math.isfinite(v):
+                raise ValueError(f"{n} must be finite, got {v!r}")
+        if preview < 0:
+            raise ValueError(f"preview must be >= 0 s, got {preview!r}")
+        if not 0 < dt <= 0.1:
+            raise ValueError(f"dt must be in (0, 0.1] s, got {dt!r}")
+        self.path = path
+        self.model = ContactModel() if model is None else model
+        self.strategy = ForceStrategy() if strategy is None else strategy
+        self.limits = ForceLimits() if limits is None else limits
+        self.feed = feed
+        self.start_time = float(start_time)
+        self.preview = float(preview)
+        self.dt = float(dt)
+        self.min_concave_ratio = float(min_concave_ratio)
+
+        s = np.asarray(path.s_grid)
+        self._s = s
+        self._R_geo = np.asarray(path.radius_at(s), dtype=float)           # m
+        self._R_clip = np.asarray(self.model.clip_radius(self._R_geo, min_concave_ratio))
+        self._F_raw = np.asarray(self.strategy.target_force(self.model, self._R_clip))
+        self._F_target = np.asarray(self.limits.clip(self._F_raw))
+
+        s_tab, t_tab = path.time_table(feed)
+        self._t_tab = t_tab
+        self.duration = float(t_tab[-1])  #: time to run the path at the feed [s]
+        L = self.limits
+        settle = 10.0 / L.bandwidth + (L.f_max - L.f_min) / L.rate_max
+        n = int(math.ceil((self.duration + settle) / self.dt)) + 1
+        self._t_grid = np.arange(n) * self.dt
+        s_prev = np.interp(self._t_grid + self.preview, t_tab, s_tab)
+        r = np.interp(s_prev, s, self._F_target)
+        self._F, self._dF, self._ddF = filter_offline(r, self.dt, self.limits)
+
+        self.tracker = ProgressTracker(path, window=window, offset=offset)
+        self._online = ReferenceFilter(self.limits)
+        self._online_t = None
+        self._online_started = False
+
+    # ----------------------------------------------------------- target along s
+    def target_force(self, s):
+        """Limited target force before filtering at arc length s [m] -> [N]."""
+        return _out(np.interp(np.asarray(s, dtype=float), self._s, self._F_target))
+
+    def raw_force(self, s):
+        """Strategy force before limits and filtering at arc length s [m] -> [N]."""
+        return _out(np.interp(np.asarray(s, dtype=float), self._s, self._F_raw))
+
+    def arc_length_at_time(self, t):
+        """Arc length reached at time t from the feed [m] (0 before, L after)."""
+        tr = np.asarray(t, dtype=float) - self.start_time
+        return _out(np.interp(tr, self._t_tab, self._s))
+
+    # ------------------------------------------------------------- time based
+    def evaluate(self, t):
+        """Force setpoint and derivatives at time t (vectorised).
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time [s].
+
+        Returns
+        -------
+        (F, dF, ddF) : tuple
+            [N], [N/s], [N/s^2]; the initial value with zero derivatives before
+            ``start_time``, the final value after the trajectory has settled.
+        """
+        tr = np.asarray(t, dtype=float) - self.start_time
+        tg = self._t_grid
+        F = np.interp(tr, tg, self._F)
+        dF = np.interp(tr, tg, self._dF)
+        ddF = np.interp(tr, tg, self._ddF)
+        outside = (tr < 0.0) | (tr > tg[-1])
+        dF = np.where(outside, 0.0, dF)
+        ddF = np.where(outside, 0.0, ddF)
+        return _out(F), _out(dF), _out(ddF)
+
+    def at_time(self, t) -> SetpointSample:
+        """Setpoint at time t [s] with the arc length [mm] and signed radius [mm]."""
+        F, dF, ddF = self.evaluate(t)
+        s = np.asarray(self.arc_length_at_time(t))
+        R = np.asarray(self.path.radius_at(s))
+        return SetpointSample(F, dF, ddF, _out(s / MM), _out(R / MM))
+
+    # --------------------------------------------------------- position based
+    def at_position(self, xyz, t: float | None = None) -> SetpointSample:
+        """Setpoint from a measured position (stateful, one filter step per call).
+
+        Parameters
+        ----------
+        xyz : array_like, shape (3,)
+            Position of the contact point (or of the offset point) [m], in the
+            path's frame.
+        t : float, optional
+            Time of the position [s]; the filter steps by the time since the
+            previous call (no step if it did not advance). Without it each call
+            steps by ``dt``.
+
+        Returns
+        -------
+        SetpointSample
+            Scalars; arc length and radius at the (not previewed) contact point.
+        """
+        s = self.tracker.update(xyz)
+        v = float(self.path.feed_at(s, self.feed if self.feed is not None else 1.0))
+        s_eval = min(s + v * self.preview, self.path.length)
+        r = float(self.target_force(s_eval))
+        if not self._online_started:
+            self._online.reset(r)
+            self._online_started = True
+            self._online_t = t
+        else:
+            if t is None:
+                h = self.dt
+            else:
+                h = 0.0 if self._online_t is None else t - self._online_t
+                self._online_t = t
+            if h > 0:
+                self._online.step(r, h)
+        f = self._online
+        R = float(self.path.radius_at(s))
+        return SetpointSample(f.x, f.v, f.a, s / MM, R / MM)
+
+    def reset_online(self, s: float = 0.0):
+        """Restart position tracking at arc length s [m] and re-seed the filter."""
+        self.tracker.reset(s)
+        self._online_started = False
+        self._online_t = None
