@@ -22,6 +22,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- launch/cell.launch.py, for the cell computer (not needed by the launch-free tools) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- rosbags is not packaged for apt; ros2_ws/bootstrap installs it with pip. -->
 
   <test_depend>python3-pytest</test_depend>

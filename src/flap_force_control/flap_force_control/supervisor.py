@@ -134,6 +134,8 @@ class Supervisor:
         self.fault = ''
         self._healthy_since = None
         self._ref = 0.0
+        self._was_engaged = False
+        #: Number of times a fault interrupted the loop after it had first engaged [-].
         self.fault_count = 0
 
     def check(self, force, force_age, position=None, setpoint=None) -> str:
@@ -174,8 +176,8 @@ class Supervisor:
         fault = self.check(force, force_age, position, setpoint)
         nan = math.nan
         if fault:
-            if fault != self.fault:
-                self.fault_count += 1
+            if fault != self.fault and self._was_engaged:
+                self.fault_count += 1  # an interruption of a loop that had been running
             self.fault = fault
             self.mode = 'safe'
             self._healthy_since = None
@@ -191,6 +193,7 @@ class Supervisor:
                 return SupervisorOutput('wait', '', False, nan, nan, nan)
             self._ref = max(0.0, force)
             self.mode = 'approach' if c.soft_touch and force < c.contact_threshold else 'ramp'
+            self._was_engaged = True
         if setpoint is None:  # setpoint lost after start: keep the last reference, no motion
             return SupervisorOutput(self.mode, '', True, self._ref, 0.0, 0.0)
         sp, sp_rate, sp_accel = setpoint

@@ -1,0 +1,263 @@
+"""``cell_demo``: the main job. The simulated cell polishes a sample blade path, with a report.
+
+Starts, as separate processes and without launch (there is none on the PyPI wheels), the installed
+executables ``plant_sim`` (flap_force_sim), ``controller`` (AFSMC by default), ``setpoint_generator`` (path
+mode, the sample blade section shipped in the package) and ``metrics``, plus the ``recorder``, all on one
+private ROS domain with loopback-only discovery. It follows the run on ``/diagnostics`` until the
+setpoint generator reports the path complete, stops every process with SIGINT (recorder last, so the bag
+holds everything), analyses the bag with ``analyze_bag`` (the same metrics code as the metrics node), and
+prints a summary: mean |e|, RMS, max, chattering, safe-state events, with a plot of reference and force.
+
+Output (``--out``, default ``out/cell_demo``): ``bag/`` (rosbag2, mcap), ``summary.json``, ``report.html``,
+``*.png`` and one ``<process>.log`` per process.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+#: Start order; stop order is the reverse of STOP_ORDER below.
+PROCESSES = [
+    ('recorder', 'flap_force_control', 'recorder'),
+    ('plant_sim', 'flap_force_sim', 'plant_sim'),
+    ('metrics', 'flap_force_control', 'metrics'),
+    ('controller', 'flap_force_control', 'controller'),
+    ('setpoint_generator', 'flap_force_control', 'setpoint_generator'),
+]
+STOP_ORDER = ['setpoint_generator', 'controller', 'plant_sim', 'metrics', 'recorder']
+
+
+def log(msg: str) -> None:
+    print(f'[cell_demo] {msg}', file=sys.stderr, flush=True)
+
+
+def find_executable(package: str, name: str) -> Path:
+    """The installed console script ``lib/<package>/<name>`` of ``package`` (as ``ros2 run`` does)."""
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / 'lib' / package / name
+    if not path.exists():
+        raise FileNotFoundError(f'{path} not found: is the workspace built (ros2_ws/bootstrap)?')
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='cell_demo', description='Run the simulated polishing cell along a sample blade path '
+        'and report the force tracking.')
+    p.add_argument('--out', default='out/cell_demo', help='output folder (default %(default)s)')
+    p.add_argument('--controller', default='afsmc', choices=('afsmc', 'pid', 'smc_sgn', 'smc_sat'),
+                   help='control law (default %(default)s)')
+    p.add_argument('--path', default='', help='CNC path CSV (default: the sample blade section)')
+    p.add_argument('--feed-override', type=float, default=1.0,
+                   help='factor on the path feed (default %(default)s)')
+    p.add_argument('--rate', type=float, default=None,
+                   help='sensor and control rate [Hz] (default: the nodes\' defaults)')
+    p.add_argument('--timeout', type=float, default=120.0,
+                   help='give up after this many seconds (default %(default)s)')
+    p.add_argument('--domain-id', type=int, default=None,
+                   help='ROS domain id (default: one derived from the process id)')
+    p.add_argument('--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
+                   help='extra parameter for one node, e.g. controller:afsmc.r1:=1e5 (repeatable)')
+    return p
+
+
+class Monitor:
+    """In-process observer: progress and completion from /diagnostics."""
+
+    def __init__(self, context):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.node import Node
+
+        from flap_force_sim import ros_common as rc
+
+        self.node = Node('cell_demo_monitor', context=context)
+        self.progress = 0.0
+        self.path_complete = False
+        self.controller = {}
+        self.metrics = {}
+        self.errors = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+                                      rc.DIAGNOSTICS_QOS)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            name = st.name
+            if 'path_complete' in values:
+                self.path_complete = values['path_complete'] == 'true'
+                try:
+                    self.progress = float(values.get('progress', self.progress))
+                except ValueError:
+                    pass
+            if name.startswith('controller'):
+                self.controller = values
+                if st.level == b'\x02':
+                    self.errors.append(st.message)
+            if name.startswith('metrics'):
+                self.metrics = values
+
+
+def _param_args(node: str, extra: list[str]) -> list[str]:
+    out = []
+    for item in extra:
+        target, _, assignment = item.partition(':')
+        if not assignment or ':=' not in assignment:
+            raise SystemExit(f'cell_demo: --param {item!r}: expected NODE:NAME:=VALUE')
+        if target == node:
+            out += ['-p', assignment]
+    return out
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    out = Path(args.out).resolve()
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    domain = args.domain_id if args.domain_id is not None else 1 + os.getpid() % 100
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+    from ament_index_python.packages import get_package_share_directory
+    share = Path(get_package_share_directory('flap_force_control'))
+    path_file = Path(args.path).resolve() if args.path else share / 'paths' / 'blade_section.csv'
+    node_args = {
+        'recorder': ['-p', f'output:={out / "bag"}'],
+        'plant_sim': [],
+        'metrics': [],
+        'controller': ['-p', f'controller_type:={args.controller}'],
+        'setpoint_generator': ['-p', 'mode:=path', '-p', f'path_file:={path_file}',
+                               '-p', f'feed_override:={args.feed_override}'],
+    }
+    if args.rate:
+        node_args['plant_sim'] += ['-p', f'sensor_rate:={args.rate}']
+        node_args['controller'] += ['-p', f'rate:={args.rate}']
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    procs: dict[str, subprocess.Popen] = {}
+    logs = {}
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    monitor = Monitor(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(monitor.node)
+    status = 0
+    t_start = time.monotonic()
+    try:
+        log(f'domain {domain}; output {out}; path {path_file.name}; controller {args.controller}')
+        for name, pkg, exe in PROCESSES:
+            logs[name] = open(out / f'{name}.log', 'w')
+            cmd = [str(find_executable(pkg, exe)), '--ros-args',
+                   *node_args[name], *_param_args(name, args.param)]
+            procs[name] = subprocess.Popen(cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT)
+            if name == 'recorder':
+                time.sleep(1.0)  # let it subscribe before the data starts
+        last_report = 0.0
+        while True:
+            executor.spin_once(timeout_sec=0.1)
+            now = time.monotonic() - t_start
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                log(f'process(es) {", ".join(dead)} exited early; see their logs in {out}')
+                status = 1
+                break
+            if monitor.path_complete:
+                log(f'path complete after {now:.1f} s')
+                break
+            if now > args.timeout:
+                log(f'timeout after {args.timeout:.0f} s at {100 * monitor.progress:.0f} % of the path')
+                status = 1
+                break
+            if now - last_report >= 2.0:
+                last_report = now
+                mae = monitor.metrics.get('mean_abs_error', 'n/a')
+                log(f'{now:5.1f} s  path {100 * monitor.progress:5.1f} %  mode '
+                    f'{monitor.controller.get("mode", "?")}  window mean |e| {mae} N')
+    except KeyboardInterrupt:
+        log('interrupted')
+        status = 130
+    finally:
+        for name in STOP_ORDER:
+            p = procs.get(name)
+            if p is None:
+                continue
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    log(f'{name} did not stop on SIGINT; killing it')
+                    p.kill()
+                    p.wait()
+                    status = status or 1
+            if p.returncode not in (0, -signal.SIGINT, 130) and status == 0:
+                log(f'{name} exited with {p.returncode}; see {out / (name + ".log")}')
+                status = 1
+        for f in logs.values():
+            f.close()
+        executor.shutdown()
+        monitor.node.destroy_node()
+        context.try_shutdown()
+
+    bag = out / 'bag'
+    if not bag.exists():
+        log('no bag was written')
+        return status or 1
+    from .analyze_bag import AnalysisOptions, analyze_bag, format_table, make_figures, make_report
+    result = analyze_bag(bag, AnalysisOptions())
+    images = make_figures([result])
+    for name, png in images.items():
+        (out / name).write_bytes(png)
+    (out / 'report.html').write_text(make_report([result], images))
+    m = result.metrics
+    faults = int(float(monitor.controller.get('fault_count', 'nan'))) \
+        if monitor.controller.get('fault_count', '').replace('.', '', 1).isdigit() else None
+    summary = {
+        'controller': args.controller,
+        'path': str(path_file),
+        'duration_s': m.duration_s,
+        'samples': m.samples,
+        'mean_abs_error': m.mean_abs_error,
+        'rms_error': m.rms_error,
+        'max_abs_error': m.max_abs_error,
+        'chattering_tv': m.chattering_tv,
+        'chattering_hf_rms': m.chattering_hf_rms,
+        'saturation_fraction': m.saturation_fraction,
+        'safe_state_events': faults,
+        'fault_messages': sorted(set(monitor.errors)),
+        'completed': status == 0,
+        'bag': str(bag),
+    }
+    (out / 'summary.json').write_text(json.dumps(
+        {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+         for k, v in summary.items()}, indent=2) + '\n')
+    print(format_table([result]))
+    print()
+    print(f'controller            {args.controller}')
+    print(f'path                  {path_file.name} ({m.duration_s:.1f} s, {m.samples} force samples)')
+    print(f'mean |e|              {m.mean_abs_error:.3f} N')
+    print(f'RMS error             {m.rms_error:.3f} N')
+    print(f'max |e|               {m.max_abs_error:.3f} N')
+    print(f'chattering            {m.chattering_tv:.1f} V/s total variation, '
+          f'{m.chattering_hf_rms:.4f} V RMS above 10 Hz')
+    print(f'safe-state events     {faults if faults is not None else "unknown"}'
+          + (f" ({'; '.join(summary['fault_messages'])})" if summary['fault_messages'] else ''))
+    print(f'plots and report      {out}')
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
