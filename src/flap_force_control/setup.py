@@ -26,6 +26,7 @@ setup(
         'console_scripts': [
             'recorder = flap_force_control.recorder:main',
             'analyze_bag = flap_force_control.analyze_bag:main',
+            'cell_demo = flap_force_control.cell_demo:main',
             'controller = flap_force_control.controller_node:main',
             'metrics = flap_force_control.metrics_node:main',
         ],
