@@ -239,8 +239,15 @@ class Recorder(Node):
                     self._last_error = f'flush: {err}'
             if stop:
                 with self._cv:
-                    if not self._queue:
-                        return
+                    if self._queue:
+                        continue
+                # close in this thread: sqlite3 connections belong to the thread that made them
+                try:
+                    self._writer.close()
+                except Exception as err:
+                    self.write_failures += 1
+                    self._last_error = f'close: {err}'
+                return
 
     # -- status -----------------------------------------------------------------------
     def status(self) -> Dict[str, object]:
@@ -292,11 +299,6 @@ class Recorder(Node):
             self._stop = True
             self._cv.notify_all()
         self._thread.join()
-        try:
-            self._writer.close()
-        except Exception as err:
-            self.write_failures += 1
-            self._last_error = f'close: {err}'
         self._closed = True
         st = self.status()
         lost = st['dropped'] + st['write_failures']
