@@ -499,6 +499,30 @@ def test_at_position_online(sample_path):
     assert same.force == outs[-1].force
 
 
+def test_smooth_length_averages_the_target(sample_path):
+    lim = ForceLimits(f_min=10.0, f_max=120.0)
+    st = ForceStrategy(mode="constant_infeed")
+    a = PathSetpoint(sample_path, MODEL, st, lim)
+    b = PathSetpoint(sample_path, MODEL, st, lim, smooth_length=2e-3)
+    s = np.asarray(sample_path.s_grid)
+    Fa, Fb = a.target_force(s), b.target_force(s)
+    assert Fb.max() < Fa.max() - 20.0  # the ringing spike at the edge joint is averaged out
+    assert Fb.min() >= lim.f_min and Fb.max() <= lim.f_max
+    far = (s > 5e-3) & (s < 20e-3)  # smooth face: averaging changes little
+    np.testing.assert_allclose(Fb[far], Fa[far], rtol=2e-3)
+    # a linear function is reproduced exactly away from the ends
+    from flap_force_control.setpoint import _moving_average
+    x = np.linspace(0, 1, 101)
+    np.testing.assert_allclose(_moving_average(x, 3 * x + 1, 0.2)[20:-20], (3 * x + 1)[20:-20])
+    with pytest.raises(ValueError, match="smooth_length"):
+        PathSetpoint(sample_path, smooth_length=-1.0)
+
+
+def test_bool_field_validation():
+    with pytest.raises(ValueError, match="allow_negative"):
+        SineProfile(allow_negative="yes")
+
+
 def test_path_setpoint_needs_feed():
     x = np.linspace(0, 0.01, 11)
     P = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)

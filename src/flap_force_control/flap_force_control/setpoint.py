@@ -126,7 +126,9 @@ class _Config:
                 continue
             if v is None and f.name in self._optional:
                 continue
-            if isinstance(v, bool) and f.type in ("bool", bool):
+            if f.type in ("bool", bool):
+                if not isinstance(v, bool):
+                    return f"{f.name} must be true or false, got {v!r}"
                 continue
             if isinstance(v, bool) or not isinstance(v, Real):
                 return f"{f.name} must be a real number, got {v!r}"
@@ -585,6 +587,24 @@ def filter_offline(r, dt: float, limits: ForceLimits | None = None, x0=None, v0:
 # --------------------------------------------------------------------------------------
 # path setpoint
 # --------------------------------------------------------------------------------------
+def _moving_average(s, y, length):
+    """Centred moving average of y(s) over ``length`` (window shrinks at the ends).
+
+    Exact for piecewise-linear y: uses the integral of the linear interpolant.
+    """
+    I = np.concatenate(([0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(s))))
+    lo = np.clip(s - 0.5 * length, s[0], s[-1])
+    hi = np.clip(s + 0.5 * length, s[0], s[-1])
+
+    def integral(x):
+        i = np.clip(np.searchsorted(s, x, side="right") - 1, 0, len(s) - 2)
+        h = x - s[i]
+        slope = (y[i + 1] - y[i]) / (s[i + 1] - s[i])
+        return I[i] + h * (y[i] + 0.5 * slope * h)
+
+    return (integral(hi) - integral(lo)) / (hi - lo)
+
+
 class PathSetpoint:
     """Force setpoint along a polishing path from curvature, strategy and limits.
 
@@ -625,13 +645,17 @@ class PathSetpoint:
     offset : float
         Offset along the normal of the tracked position from the contact point [m]
         (``R_b`` for the wheel centre).
+    smooth_length : float
+        Length of a centred moving average of the limited target along the path [m],
+        0 = off. About the contact-patch length (2a, 2-4 mm) mimics the averaging of
+        the real contact and removes the spline's ringing at curvature jumps.
     """
 
     def __init__(self, path: PolishPath, model: ContactModel | None = None,
                  strategy: ForceStrategy | None = None, limits: ForceLimits | None = None,
                  *, feed: float | None = None, start_time: float = 0.0, preview: float = 0.0,
                  dt: float = 1e-3, min_concave_ratio: float = 1.25, window: float = 5e-3,
-                 offset: float = 0.0):
+                 offset: float = 0.0, smooth_length: float = 0.0):
         if not isinstance(path, PolishPath):
             raise TypeError("path must be a PolishPath")
         for n, v in (("start_time", start_time), ("preview", preview), ("dt", dt)):
@@ -641,6 +665,8 @@ class PathSetpoint:
             raise ValueError(f"preview must be >= 0 s, got {preview!r}")
         if not 0 < dt <= 0.1:
             raise ValueError(f"dt must be in (0, 0.1] s, got {dt!r}")
+        if not (math.isfinite(smooth_length) and smooth_length >= 0):
+            raise ValueError(f"smooth_length must be finite and >= 0 m, got {smooth_length!r}")
         self.path = path
         self.model = ContactModel() if model is None else model
         self.strategy = ForceStrategy() if strategy is None else strategy
@@ -657,6 +683,10 @@ class PathSetpoint:
         self._R_clip = np.asarray(self.model.clip_radius(self._R_geo, min_concave_ratio))
         self._F_raw = np.asarray(self.strategy.target_force(self.model, self._R_clip))
         self._F_target = np.asarray(self.limits.clip(self._F_raw))
+        self.smooth_length = float(smooth_length)
+        if self.smooth_length > 0:
+            self._F_target = np.asarray(self.limits.clip(
+                _moving_average(s, self._F_target, self.smooth_length)))
 
         s_tab, t_tab = path.time_table(feed)
         self._t_tab = t_tab
