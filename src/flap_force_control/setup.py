@@ -29,6 +29,7 @@ setup(
             'cell_demo = flap_force_control.cell_demo:main',
             'controller = flap_force_control.controller_node:main',
             'metrics = flap_force_control.metrics_node:main',
+            'setpoint_generator = flap_force_control.setpoint_node:main',
         ],
     },
 )
