@@ -29,6 +29,7 @@ setpoint_generator:
     joint_x: "X"
     joint_y: "Y"
     joint_z: "Z"
+    joint_origin: [0.0, 0.0, 0.0]             # [m] range 3..None
     tracked_offset: 0.0                       # [m] range -1.0..1.0
     search_window: 0.005                      # [m] range 1e-05..1.0
     max_path_distance: 0.002                  # [m] range 1e-06..1.0
@@ -43,6 +44,7 @@ setpoint_generator:
     infeed: 0.0                               # [m] range 0.0..0.1
     wheel_radius: 0.008                       # [m] range 0.0001..1.0
     contact_file: ""
+    smooth_length: 0.0                        # [m] range 0.0..0.1
     min_concave_ratio: 1.25                   # [-] range 1.001..100.0
     f_min: 10.0                               # [N] range 0.0..1000.0
     f_max: 150.0                              # [N] range 0.0..1000.0

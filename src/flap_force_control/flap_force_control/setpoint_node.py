@@ -362,7 +362,8 @@ class SetpointRunner:
             if s_p > L:
                 s_p = (s_p - L) % L if loop else L
             r = float(ps.target_force(s_p))
-            act.force = abs(float(ps.raw_force(s_p)) - r) > 1e-9
+            raw = float(ps.raw_force(s_p))
+            act.force = raw < ps.limits.f_min or raw > ps.limits.f_max
         x, v, a = self._filter(r, dt, act)
         R = float(path.radius_at(self.s))
         return SetpointSample(x, v, a, self.s / MM, R / MM), act
@@ -432,6 +433,8 @@ def _specs():
         S('joint_x', 'X', 'joint_states name of the CNC X axis (position in m).'),
         S('joint_y', 'Y', 'joint_states name of the CNC Y axis (position in m).'),
         S('joint_z', 'Z', 'joint_states name of the CNC Z axis (position in m).'),
+        S('joint_origin', [0.0, 0.0, 0.0], 'Machine (X, Y, Z) position of the path frame\'s origin: '
+          'the path point is the joint position minus this (no A/C rotation is applied).', 'm', 3),
         S('tracked_offset', 0.0, 'Distance of the point joint_states positions from the contact '
           'point along the surface normal (0 = contact point, the wheel radius = wheel centre).',
           'm', -1.0, 1.0),
@@ -458,6 +461,8 @@ def _specs():
         S('wheel_radius', 8e-3, 'Flap wheel radius R_b of the contact model.', 'm', 1e-4, 1.0),
         S('contact_file', '', 'YAML of flap_force_sim ContactParams (SI); empty = defaults. '
           'wheel_radius overrides its R_wheel.'),
+        S('smooth_length', 0.0, 'Centred moving average of the target along the path (about the '
+          'contact-patch length, 2-4 mm, mimics the contact\'s averaging); 0 = off.', 'm', 0.0, 0.1),
         S('min_concave_ratio', 1.25, 'Concave radii are clipped to at least this multiple of the '
           'wheel radius.', '-', 1.001, 100.0),
         S('f_min', 10.0, 'Smallest force along the path (contact floor; not applied to '
@@ -504,6 +509,8 @@ def build(values: Mapping[str, Any], previous: Build | None = None) -> Build:
     The path file is read again only when ``path_file`` changed.
     """
     v = values
+    if len(v['joint_origin']) != 3:
+        raise ValueError(f'joint_origin needs 3 values (X, Y, Z in m), got {len(v["joint_origin"])}')
     cfg = GeneratorConfig(**{k: v[k] for k in _CONFIG_FIELDS})
     delay = v['start_delay']
     profiles = {
@@ -539,7 +546,7 @@ def build(values: Mapping[str, Any], previous: Build | None = None) -> Build:
         path = PolishPath.from_csv(path_file)
     ps = PathSetpoint(path, model, strategy, limits, feed=cfg.default_feed, preview=cfg.lead_time,
                       dt=0.1, min_concave_ratio=v['min_concave_ratio'], window=cfg.search_window,
-                      offset=cfg.tracked_offset)
+                      offset=cfg.tracked_offset, smooth_length=v['smooth_length'])
     return Build(cfg, profiles, v['path_file'], path_file, path, ps)
 
 
@@ -632,7 +639,7 @@ class SetpointGenerator(Node):
             self.joint_warning = 'joint_states position not finite'
             return
         self.joint_warning = ''
-        self.runner.set_position(xyz)
+        self.runner.set_position(np.subtract(xyz, self.values['joint_origin']))
 
     # output ------------------------------------------------------------------------------------
     def _tick(self):

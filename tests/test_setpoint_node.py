@@ -1,0 +1,361 @@
+"""setpoint_generator node: profiles, path mode on the sample blade, transient local, refusals, CNC progress.
+
+The first tests exercise the node's ROS-free runner against the setpoint core; the rest run the node
+in-process on one executor (and one subprocess of the installed executable for the start-up refusal).
+Timing bounds are generous (2 shared cores): no test asserts on how fast a message arrives, only that
+it arrives within a deadline of several seconds.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import ros_helpers
+
+pytestmark = pytest.mark.ros
+
+MM = 1e-3
+
+
+def _defaults(**changes):
+    from flap_force_control.setpoint_node import SPECS
+    values = {s.name: s.default for s in SPECS}
+    values.update(changes)
+    return values
+
+
+def _runner(**changes):
+    from flap_force_control.setpoint_node import SetpointRunner, build
+    b = build(_defaults(**changes))
+    r = SetpointRunner(b.config, b.profiles, b.path_setpoint)
+    r.restart(0.0)
+    return r, b
+
+
+def _run(runner, t):
+    return np.array([list(runner.step(tk)[0]) for tk in t])
+
+
+# ------------------------------------------------------------------------------ ROS-free runner
+def test_yaml_matches_declarations():
+    from flap_force_control.setpoint_node import SPECS
+    from flap_force_control.tools.param_yaml import load_flat
+    got = load_flat(ros_helpers.ROOT / 'src/flap_force_control/config/setpoint_generator.yaml',
+                    'setpoint_generator')
+    assert got == {s.name: s.default for s in SPECS}
+
+
+def test_time_progress_matches_core():
+    """Online progress ds/dt = v(s) equals the core's t(s) table; the force follows the core's."""
+    from flap_force_control.setpoint import PathSetpoint
+    r, b = _runner(mode='path', lead_time=0.0)
+    t = np.arange(0.0, 26.0, 2e-3)
+    out = _run(r, t)
+    ps = b.path_setpoint
+    core = PathSetpoint(b.path, ps.model, ps.strategy, ps.limits, feed=b.config.default_feed,
+                        dt=2e-3).at_time(t)
+    np.testing.assert_allclose(out[:, 3], core.arc_length_mm, atol=2e-3)  # mm
+    assert np.median(np.abs(out[:, 0] - core.force)) < 0.02  # N
+    assert r.path_complete and r.passes == 1
+    assert abs(out[-1, 0]) < 1e-6  # lifted off to end_force = 0 N
+
+
+def test_feed_override_change_keeps_progress_and_force_continuous():
+    from flap_force_control.setpoint_node import build
+    r, b = _runner(mode='path')
+    t1 = np.arange(0.0, 5.0, 1e-3)
+    out1 = _run(r, t1)
+    nb = build(_defaults(mode='path', feed_override=3.0), b)
+    assert nb.path is b.path  # same file: not read again
+    r.reconfigure(nb.config, nb.profiles, nb.path_setpoint)
+    t2 = 5.0 + np.arange(1, 3000) * 1e-3
+    out2 = _run(r, t2)
+    ds = np.diff(np.concatenate((out1[:, 3], out2[:, 3])))
+    assert np.all(ds >= 0)
+    # 150 mm/min -> 2.5 mm/s; x3 = 7.5 mm/s, i.e. 7.5e-3 mm per 1 ms step
+    np.testing.assert_allclose(ds[-100:], 7.5e-3, rtol=1e-6)
+    assert abs(out2[0, 0] - out1[-1, 0]) < 0.5  # N: at most one filter step (200 N/s * 1 ms)
+    assert np.all(np.abs(out2[:, 1]) <= 200.0 + 1e-9)
+
+
+@pytest.mark.parametrize('at_end', ['end_force', 'hold', 'loop'])
+def test_end_of_path(at_end):
+    r, b = _runner(mode='path', feed_override=20.0, at_end=at_end, end_force=5.0)
+    L = b.path.length / MM
+    t = np.arange(0.0, 3.0, 1e-3)  # 24.2 s / 20 = 1.2 s for a pass
+    out = _run(r, t)
+    assert r.passes >= 1 and r.path_complete
+    assert np.all(np.abs(out[:, 1]) <= 200.0 + 1e-9) and np.all(np.abs(out[:, 2]) <= 2000.0 + 1e-9)
+    if at_end == 'loop':
+        assert r.passes == 2
+        assert np.min(np.diff(out[:, 3])) < -0.9 * L  # wrapped to the start
+    else:
+        assert out[-1, 3] == pytest.approx(L)
+        final = 5.0 if at_end == 'end_force' else float(b.path_setpoint.target_force(b.path.length))
+        assert out[-1, 0] == pytest.approx(final, abs=1e-3)
+
+
+def test_profiles_and_clipping():
+    r, _ = _runner(mode='sine', **{'sine.preload': 100.0, 'sine.amplitude': 80.0})
+    out = _run(r, np.arange(0.0, 2.0, 1e-3))
+    assert out[:, 0].max() == pytest.approx(150.0)  # f_max
+    assert np.all(out[out[:, 0] >= 150.0, 1] == 0.0)  # derivatives 0 while clipped
+    assert r.activity.force
+    r, _ = _runner(mode='ramp', start_delay=0.5, **{'ramp.initial': 10.0, 'ramp.final': 40.0,
+                                                    'ramp.rate': 30.0})
+    out = _run(r, np.array([0.0, 0.4, 1.0, 1.5, 2.0]))
+    np.testing.assert_allclose(out[:, 0], [10.0, 10.0, 25.0, 40.0, 40.0])
+    np.testing.assert_allclose(out[:, 1], [0.0, 0.0, 30.0, 0.0, 0.0])
+
+
+def test_generator_config_refuses_by_name():
+    from flap_force_control.setpoint_node import GeneratorConfig
+    with pytest.raises(ValueError, match='unknown key.*feedrate'):
+        GeneratorConfig.from_dict({'feedrate': 1.0})
+    with pytest.raises(ValueError, match='end_force'):
+        GeneratorConfig(end_force=200.0, f_max=150.0)
+    assert GeneratorConfig().validate() is None
+
+
+# ------------------------------------------------------------------------------ in-process node
+class Rig:
+    """The generator plus a peer node that listens to force_setpoint and /diagnostics."""
+
+    def __init__(self, ros_context, **overrides):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from flap_force_msgs.msg import ForceSetpoint
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+
+        from flap_force_control.setpoint_node import SetpointGenerator
+        from flap_force_sim import ros_common as rc
+
+        params = {'rate': 200.0, 'diagnostics_period': 0.2, **overrides}
+        self.node = SetpointGenerator(context=ros_context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+        self.peer = Node('setpoint_test_peer', context=ros_context)
+        self.sp, self.diag = [], []
+        self.peer.create_subscription(ForceSetpoint, 'force_setpoint', self.sp.append,
+                                      rc.SETPOINT_QOS)
+        self.peer.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+                                      rc.DIAGNOSTICS_QOS)
+        self.ex = SingleThreadedExecutor(context=ros_context)
+        self.ex.add_node(self.node)
+        self.ex.add_node(self.peer)
+        self.context = ros_context
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name.startswith('setpoint_generator'):
+                self.diag.append((st.level, st.message, {kv.key: kv.value for kv in st.values}))
+
+    def spin_until(self, predicate, timeout=10.0):
+        return ros_helpers.spin_until(self.ex, predicate, timeout)
+
+    def collect(self, n, timeout=10.0):
+        start = len(self.sp)
+        assert self.spin_until(lambda: len(self.sp) >= start + n, timeout), \
+            f'only {len(self.sp) - start} of {n} setpoints in {timeout} s'
+        return self.sp[start:]
+
+    def set(self, **values):
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+        client = AsyncParameterClient(self.peer, 'setpoint_generator')
+        assert client.wait_for_services(timeout_sec=5.0)
+        fut = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        assert self.spin_until(fut.done, 10.0)
+        return fut.result().results
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+
+
+@pytest.fixture
+def rig_factory(ros_context):
+    rigs = []
+
+    def make(**overrides):
+        rig = Rig(ros_context, **overrides)
+        rigs.append(rig)
+        return rig
+    yield make
+    for rig in rigs:
+        rig.close()
+
+
+def test_step_mode(rig_factory):
+    rig = rig_factory(mode='step', start_delay=0.3, **{'step.rise_time': 0.1,
+                                                       'step.amplitude': 60.0})
+    msgs = rig.collect(160)  # 0.8 s at 200 Hz
+    F = np.array([m.force for m in msgs])
+    dF = np.array([m.force_rate for m in msgs])
+    ddF = np.array([m.force_accel for m in msgs])
+    assert np.all(np.isfinite(F) & np.isfinite(dF) & np.isfinite(ddF))
+    assert F[0] == 0.0 and F[-1] == pytest.approx(60.0)
+    assert 0.0 < dF.max() <= 1.875 * 60.0 / 0.1 * (1 + 1e-9)  # quintic smooth step peak rate
+    assert np.abs(ddF).max() <= 5.774 * 60.0 / 0.1 ** 2 * 1.001
+    assert np.all(np.diff(F) >= -1e-12)
+    assert all(m.arc_length == 0.0 and math.isinf(m.curvature_radius) for m in msgs)
+    assert msgs[0].header.frame_id == 'tool_contact'
+
+
+def test_sine_about_preload(rig_factory):
+    A, P, f = 20.0, 70.0, 2.0
+    rig = rig_factory(mode='sine', **{'sine.preload': P, 'sine.amplitude': A,
+                                      'sine.frequency': f})
+    msgs = rig.collect(100)
+    F = np.array([m.force for m in msgs])
+    dF = np.array([m.force_rate for m in msgs])
+    ddF = np.array([m.force_accel for m in msgs])
+    w = 2 * math.pi * f
+    # on the sine: ((F - P)/A)^2 + (dF/(A w))^2 = 1 and ddF = -w^2 (F - P)
+    np.testing.assert_allclose(((F - P) / A) ** 2 + (dF / (A * w)) ** 2, 1.0, atol=1e-9)
+    np.testing.assert_allclose(ddF, -w ** 2 * (F - P), atol=1e-6)
+    assert F.min() >= P - A - 1e-9 and F.max() <= P + A + 1e-9
+    assert F.max() - F.min() > A  # covers more than half the swing in 0.5 s
+
+
+def _diag_value(rig, key):
+    return rig.diag[-1][2][key] if rig.diag else None
+
+
+def test_path_mode_on_sample_blade(rig_factory):
+    rig = rig_factory(mode='path', feed_override=40.0, at_end='end_force')  # 24.2 s / 40 = 0.6 s
+    assert rig.spin_until(lambda: _diag_value(rig, 'path_complete') == 'true', 20.0)
+    msgs = list(rig.sp)
+    s = np.array([m.arc_length for m in msgs])
+    R = np.array([m.curvature_radius for m in msgs])
+    F = np.array([m.force for m in msgs])
+    L = rig.node.runner.path.length / MM
+    assert np.all(np.diff(s) >= 0.0)
+    assert s[-1] == pytest.approx(L)
+    assert np.any(np.isfinite(R) & (R > 0)) and np.any(np.isfinite(R) & (R < 0))
+    first_convex = np.argmax(R > 0)
+    last_concave = len(R) - 1 - np.argmax(R[::-1] < 0)
+    assert first_convex < last_concave  # back (convex) first, basin (concave) later
+    on_path = s < L
+    assert np.all((F[on_path] >= 10.0 - 1e-6) & (F[on_path] <= 150.0 + 1e-6))
+    assert np.all(np.abs([m.force_rate for m in msgs]) <= 200.0 + 1e-6)
+    vals = rig.diag[-1][2]
+    assert float(vals['progress']) == pytest.approx(1.0)
+    assert vals['mode'] == 'path' and vals['passes'] == '1'
+    assert {'force_limited', 'rate_limited', 'accel_limited'} <= set(vals)
+    progress = [float(d[2]['progress']) for d in rig.diag]
+    assert all(0.0 <= p <= 1.0 for p in progress)
+
+
+def test_late_subscriber_gets_last_setpoint(rig_factory, ros_context):
+    from flap_force_msgs.msg import ForceSetpoint
+    from rclpy.node import Node
+
+    from flap_force_sim import ros_common as rc
+    rig = rig_factory(mode='step', rate=20.0, **{'step.amplitude': 42.0})
+    rig.collect(3)
+    rig.ex.remove_node(rig.node)  # the generator falls silent; only its history remains
+    late = Node('late_listener', context=ros_context)
+    got = []
+    late.create_subscription(ForceSetpoint, 'force_setpoint', got.append, rc.SETPOINT_QOS)
+    rig.ex.add_node(late)
+    try:
+        assert rig.spin_until(lambda: len(got) >= 1, 10.0)
+        assert got[0].force == pytest.approx(42.0)
+        assert got[0].header.stamp == rig.sp[-1].header.stamp
+    finally:
+        rig.ex.remove_node(late)
+        late.destroy_node()
+
+
+BAD_CSV = """# a path with a typo on line 8
+x,y,z
+0.0,0.0,0.0
+1.0,0.0,0.0
+2.0,0.1,0.0
+3.0,0.3,0.0
+4.0,0.6,0.0
+5.0,oops,0.0
+6.0,1.5,0.0
+"""
+
+
+def test_runtime_bad_path_refused_and_publishing_continues(rig_factory, tmp_path):
+    bad = tmp_path / 'bad_path.csv'
+    bad.write_text(BAD_CSV)
+    rig = rig_factory(mode='path')
+    rig.collect(5)
+    old_file = rig.node.build.path_file
+    res = rig.set(path_file=str(bad))[0]
+    assert not res.successful
+    assert 'bad_path.csv:8:' in res.reason and 'oops' in res.reason
+    msgs = rig.collect(20)  # still publishing
+    assert all(math.isfinite(m.force) for m in msgs)
+    assert rig.node.get_parameter('path_file').value == ''
+    assert rig.node.build.path_file == old_file
+    assert rig.spin_until(lambda: any('bad_path.csv:8' in d[2].get('last_refused', '')
+                                      for d in rig.diag), 5.0)
+    # a good file is accepted and restarts the path at its start
+    good = tmp_path / 'good_path.csv'
+    good.write_text(BAD_CSV.replace('oops', '1.0'))
+    assert rig.set(path_file=str(good))[0].successful
+    assert rig.node.build.path_file == str(good)
+    assert rig.collect(3)[-1].arc_length < 1.0
+
+
+def test_runtime_core_refusal_names_reason(rig_factory):
+    rig = rig_factory(mode='sine')
+    res = rig.set(**{'sine.amplitude': 90.0})[0]
+    assert not res.successful and 'preload' in res.reason
+    assert rig.node.runner.profiles['sine'].amplitude == 60.0
+    res = rig.set(f_min=200.0)[0]
+    assert not res.successful and 'f_max' in res.reason
+    assert rig.set(mode='step')[0].successful  # and a mode switch applies at once
+    assert rig.node.runner.config.mode == 'step'
+
+
+def test_startup_with_bad_file_exits_2(domain_id, tmp_path):
+    bad = tmp_path / 'bad_path.csv'
+    bad.write_text(BAD_CSV)
+    proc = ros_helpers.start('flap_force_control', 'setpoint_generator', domain_id,
+                             ['--ros-args', '-p', f'path_file:={bad}'])
+    try:
+        code = proc.wait(timeout=30)
+    finally:
+        out = ros_helpers.stop(proc)
+    lines = [ln for ln in out.splitlines() if ln.strip()]
+    assert code == 2, out
+    assert len(lines) == 1, out
+    assert f'{bad}:8:' in lines[0] and 'oops' in lines[0]
+
+
+def test_joint_states_progress_is_monotone(rig_factory):
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+    rig = rig_factory(mode='path', progress_source='joint_states', joint_x='X', joint_y='Y',
+                      joint_z='Z')
+    path = rig.node.runner.path
+    pub = rig.peer.create_publisher(JointState, 'joint_states', QoSProfile(depth=10))
+    assert rig.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+
+    def send(s):
+        x, y, z = path.position_at(s)
+        msg = JointState(name=['C', 'X', 'Y', 'Z', 'A'], position=[0.0, x, y, z, 0.0])
+        n0 = rig.node.runner.positions_used
+        pub.publish(msg)
+        assert rig.spin_until(lambda: rig.node.runner.positions_used > n0, 5.0)
+        return rig.collect(2)[-1].arc_length
+
+    got = [send(s) for s in np.linspace(0.0, 20e-3, 9)]
+    np.testing.assert_allclose(got, np.linspace(0.0, 20.0, 9), atol=0.02)  # mm
+    back = send(5e-3)  # the CNC steps back 15 mm: progress holds
+    assert back == pytest.approx(got[-1], abs=1e-9)
+    forward = send(22e-3)
+    assert forward == pytest.approx(22.0, abs=0.02)
+    # a message without the configured joints is reported, and progress holds
+    pub.publish(JointState(name=['U', 'V'], position=[0.0, 0.0]))
+    assert rig.spin_until(lambda: any('lacks' in d[1] for d in rig.diag), 5.0)
+    assert rig.collect(2)[-1].arc_length == pytest.approx(forward, abs=1e-9)
