@@ -71,7 +71,7 @@ def test_packaged_controller_yaml_loads():
 
     import yaml
 
-    path = Path(__file__).resolve().parents[1] / "src/flap_force_control/config/controller.yaml"
+    path = Path(__file__).resolve().parents[1] / "src/flap_force_control/config/controller_gains.yaml"
     data = yaml.safe_load(path.read_text())
     for name in CONTROLLER_NAMES:
         make_controller(name, data[name], NOMINAL, deadband=data["deadband"])
