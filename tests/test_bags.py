@@ -40,7 +40,8 @@ def synthetic_run(duration=2.0, fs=1000.0):
 
 def write_bag(path, storage='mcap', topics=('force', 'force_setpoint', 'valve_command',
                                             'controller_state'),
-              setpoint_every=10, force_override=None, **writer_kw):
+              setpoint_every=10, force_override=None, arc_fn=None, stamp_fn=None,
+              header_zero=False, **writer_kw):
     ts = make_typestore()
     T = ts.types
     H, V3 = T['std_msgs/msg/Header'], T['geometry_msgs/msg/Vector3']
@@ -56,12 +57,14 @@ def write_bag(path, storage='mcap', topics=('force', 'force_setpoint', 'valve_co
 
     for k in range(t.size):
         ns = T0_NS + k * 1_000_000
-        hdr = H(stamp=T['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9),
+        hns = 0 if header_zero else (stamp_fn(k, ns) if stamp_fn else ns)
+        hdr = H(stamp=T['builtin_interfaces/msg/Time'](sec=hns // 10**9, nanosec=hns % 10**9),
                 frame_id='tool')
         if 'force_setpoint' in topics and k % setpoint_every == 0:
             w.write('/force_setpoint', ns, ser(T['flap_force_msgs/msg/ForceSetpoint'](
                 header=hdr, force=float(ref[k]), force_rate=0.0, force_accel=0.0,
-                arc_length=0.0, curvature_radius=math.inf)))
+                arc_length=float(arc_fn(t[k])) if arc_fn else 0.0,
+                curvature_radius=math.inf)))
         if 'force' in topics:
             w.write('/force', ns + 1000, ser(T['geometry_msgs/msg/WrenchStamped'](
                 header=hdr, wrench=T['geometry_msgs/msg/Wrench'](
@@ -177,6 +180,53 @@ def test_streaming_chunks_do_not_change_result(bags, monkeypatch):
     chunked = ab.analyze_bag(bags['mcap']).metrics
     np.testing.assert_allclose(np.array(list(chunked.to_dict().values()), float),
                                np.array(list(whole.to_dict().values()), float), rtol=1e-9)
+
+
+def test_path_segments_from_arc_length(tmp_path):
+    def arc(t):   # path from 0.5 s to 1.5 s, 100 mm/s
+        return 1.0 + 100.0 * (t - 0.5) if 0.5 <= t < 1.5 else 0.0
+    write_bag(tmp_path / 'b', topics=('force', 'force_setpoint'), arc_fn=arc)
+    segs = ab.analyze_bag(tmp_path / 'b').to_dict()['segments']
+    assert [s['kind'] for s in segs] == ['start', 'path', 'step', 'hold']
+    np.testing.assert_allclose([s['t_start'] for s in segs], [0.0, 0.5, 1.0, 1.5], atol=1e-5)
+    assert [s['samples'] for s in segs] == [500, 500, 500, 500]
+    np.testing.assert_allclose(segs[1]["arc_length_start"], 1.0)
+    np.testing.assert_allclose(segs[2]["arc_length_end"], 100.0, atol=1e-9)
+
+
+def test_out_of_order_stamps_are_skipped_and_counted(tmp_path):
+    def swap(k, ns):   # samples 100 and 101 swap their stamps
+        return ns + 1_000_000 if k == 100 else ns - 1_000_000 if k == 101 else ns
+    write_bag(tmp_path / 'b', topics=('force', 'force_setpoint'), stamp_fn=swap,
+              setpoint_every=7)
+    res = ab.analyze_bag(tmp_path / 'b')
+    assert res.skipped_out_of_order >= 1
+    assert res.metrics.samples == 2000 - res.skipped_out_of_order
+
+
+def test_receive_time_source_for_unstamped_messages(tmp_path, bags):
+    write_bag(tmp_path / 'b', header_zero=True)
+    ref = ab.analyze_bag(bags['mcap']).metrics
+    got = ab.analyze_bag(tmp_path / 'b', ab.AnalysisOptions(time_source='receive')).metrics
+    assert got.samples == ref.samples
+    for key in ('mean_abs_error', 'rms_error', 'max_abs_error', 'chattering_tv',
+                'saturation_fraction'):
+        np.testing.assert_allclose(getattr(got, key), getattr(ref, key), rtol=1e-5, err_msg=key)
+    with pytest.raises(ValueError, match='time_source'):
+        ab.AnalysisOptions(time_source='wall')
+
+
+def test_wrong_force_type_is_refused(tmp_path):
+    ts = make_typestore()
+    w = BagWriter(tmp_path / 'b', ts)
+    w.add_topic('/force', 'std_msgs/msg/Float64')
+    w.add_topic('/force_setpoint', CONTRACT_TYPES['force_setpoint'])
+    F = ts.types['std_msgs/msg/Float64']
+    w.write('/force', 1, ts.serialize_cdr(F(data=1.0), F.__msgtype__))
+    w.close()
+    with pytest.raises(BagError, match='topic /force has type std_msgs/msg/Float64, expected '
+                                       'geometry_msgs/msg/WrenchStamped'):
+        ab.analyze_bag(tmp_path / 'b')
 
 
 # ----------------------------------------------------------------------------- CLI outputs

@@ -45,7 +45,8 @@ from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from flap_force_control.bagio import BagError, find_topic, make_typestore, open_reader
+from flap_force_control.bagio import (CONTRACT_TYPES, BagError, find_topic, make_typestore,
+                                      open_reader)
 from flap_force_control.metrics import MetricsAccumulator, TrackingMetricsResult, align_by_time
 
 __all__ = ['AnalysisOptions', 'BagAnalysis', 'analyze_bag', 'main']
@@ -72,6 +73,9 @@ class AnalysisOptions:
         Setpoint jump that starts a new segment [N].
     max_plot_points : int
         Samples kept per plotted series [-].
+    time_source : {'header', 'receive'}
+        Time base: the messages' ``header.stamp`` (default) or the bag's receive time
+        stamps (for publishers that leave the header stamp unset).
     """
 
     settle_time: float = 0.5
@@ -79,6 +83,7 @@ class AnalysisOptions:
     namespace: str = ''
     step_threshold: float = 1.0
     max_plot_points: int = 20000
+    time_source: str = 'header'
 
     def validate(self) -> Optional[str]:
         """None when valid, else the reason."""
@@ -88,6 +93,8 @@ class AnalysisOptions:
             return f'hf_cutoff_hz must be > 0 [Hz], got {self.hf_cutoff_hz}'
         if not (math.isfinite(self.step_threshold) and self.step_threshold > 0):
             return f'step_threshold must be > 0 [N], got {self.step_threshold}'
+        if self.time_source not in ('header', 'receive'):
+            return f"time_source must be 'header' or 'receive', got {self.time_source!r}"
         if self.max_plot_points < 10:
             return f'max_plot_points must be >= 10, got {self.max_plot_points}'
         return None
@@ -178,8 +185,9 @@ def _stamp_ns(msg) -> int:
 class _Stream:
     """Records of one topic in bag order as (stamp_ns, values...) with its own reader."""
 
-    def __init__(self, path: Path, typestore, topic: str, extract: Callable):
+    def __init__(self, path: Path, typestore, time_source: str, topic: str, extract: Callable):
         self.path = path
+        self.time_source = time_source
         self.topic = topic
         self.reader = open_reader(path, typestore)
         self.conns = [c for c in self.reader.connections if c.topic == topic]
@@ -192,9 +200,10 @@ class _Stream:
     def _gen(self):
         last = None
         try:
-            for conn, _, raw in self.reader.messages(connections=self.conns):
+            header = self.time_source == 'header'
+            for conn, t_recv, raw in self.reader.messages(connections=self.conns):
                 msg = self.reader.deserialize(raw, conn.msgtype)
-                rec = self._extract(msg)
+                rec = (_stamp_ns(msg) if header else int(t_recv),) + self._extract(msg)
                 if last is not None and rec[0] < last:
                     self.skipped += 1     # stamp went backwards: not usable for a ZOH
                     continue
@@ -346,26 +355,32 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
         missing = [k for k in REQUIRED if names[k] is None]
         if missing:
             raise _missing_topics_error(path, missing, probe)
+        types = {c.topic: c.msgtype for c in probe.connections}
+        for k, v in names.items():
+            if v and types.get(v) != CONTRACT_TYPES[k]:
+                if k in REQUIRED:
+                    raise BagError(f'{path}: topic {v} has type {types.get(v)}, '
+                                   f'expected {CONTRACT_TYPES[k]}')
+                names[k] = None          # optional topic of another type: ignore it
         counts = {k: sum(c.msgcount for c in probe.connections if c.topic == v)
                   for k, v in names.items() if v}
         for k in REQUIRED:
             if counts[k] == 0:
                 raise BagError(f'{path}: topic {names[k]} has no messages')
-        types = {c.topic: c.msgtype for c in probe.connections}
     finally:
         probe.close()
 
-    force_s = _Stream(path, typestore, names['force'],
-                      lambda m: (_stamp_ns(m), float(m.wrench.force.z)))
+    opts = options
+    force_s = _Stream(path, typestore, opts.time_source, names['force'],
+                      lambda m: (float(m.wrench.force.z),))
     first = force_s.peek()
     if first is None:
         raise BagError(f'{path}: topic {names["force"]} has no messages')
     t0 = first[0]
-    opts = options
     streams = [force_s]
     try:
-        sp_s = _Stream(path, typestore, names['force_setpoint'],
-                       lambda m: (_stamp_ns(m), float(m.force), float(m.force_rate),
+        sp_s = _Stream(path, typestore, opts.time_source, names['force_setpoint'],
+                       lambda m: (float(m.force), float(m.force_rate),
                                   float(m.arc_length)))
         streams.append(sp_s)
         track = _SetpointTrack(sp_s, t0, opts.step_threshold, opts)
@@ -415,14 +430,14 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
         cmd_topic = names['valve_command'] or names['controller_state']
         if cmd_topic:
             if cmd_topic == names['valve_command']:
-                ext = lambda m: (_stamp_ns(m), float(m.voltage), bool(m.limited))  # noqa: E731
+                ext = lambda m: (float(m.voltage), bool(m.limited))  # noqa: E731
             else:
-                ext = lambda m: (_stamp_ns(m), float(m.command),  # noqa: E731
+                ext = lambda m: (float(m.command),  # noqa: E731
                                  bool(m.command != m.command_raw))
-            cmd_s = _Stream(path, typestore, cmd_topic, ext)
+            cmd_s = _Stream(path, typestore, opts.time_source, cmd_topic, ext)
             streams.append(cmd_s)
-            sp2 = _Stream(path, typestore, names['force_setpoint'],
-                          lambda m: (_stamp_ns(m), float(m.force), float(m.force_rate),
+            sp2 = _Stream(path, typestore, opts.time_source, names['force_setpoint'],
+                          lambda m: (float(m.force), float(m.force_rate),
                                      float(m.arc_length)))
             streams.append(sp2)
             track2 = _SetpointTrack(sp2, t0, opts.step_threshold, opts)
@@ -457,8 +472,8 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
         controller = ''
         ser_cs = {'cs_t': [], 'cs_s': [], 'cs_f': [], 'cs_g': []}
         if names['controller_state']:
-            cs = _Stream(path, typestore, names['controller_state'],
-                         lambda m: (_stamp_ns(m), float(m.sliding_variable), float(m.f_hat),
+            cs = _Stream(path, typestore, opts.time_source, names['controller_state'],
+                         lambda m: (float(m.sliding_variable), float(m.f_hat),
                                     float(m.g_hat), m.controller))
             streams.append(cs)
             sstride = _decimator(cs.count, opts.max_plot_points)
@@ -671,6 +686,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='setpoint jump that starts a new segment [N] (default 1)')
     p.add_argument('--max-plot-points', type=int, default=20000,
                    help='samples kept per plotted series (default 20000)')
+    p.add_argument('--time-source', choices=('header', 'receive'), default='header',
+                   help="time base: messages' header.stamp (default) or the bag's receive time")
     p.add_argument('-q', '--quiet', action='store_true', help='do not print the table')
     return p
 
@@ -681,7 +698,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         opts = AnalysisOptions(settle_time=args.settle_time, hf_cutoff_hz=args.hf_cutoff,
                                namespace=args.namespace, step_threshold=args.step_threshold,
-                               max_plot_points=args.max_plot_points)
+                               max_plot_points=args.max_plot_points,
+                               time_source=args.time_source)
     except ValueError as err:
         print(f'analyze_bag: {err}', file=sys.stderr)
         return 2
