@@ -60,6 +60,8 @@ def test_time_progress_matches_core():
     assert np.median(np.abs(out[:, 0] - core.force)) < 0.02  # N
     assert r.path_complete and r.passes == 1
     assert abs(out[-1, 0]) < 1e-6  # lifted off to end_force = 0 N
+    r.restart(100.0)  # progress counts from the restart, not from the first step after it
+    assert r.step(100.1)[0].arc_length_mm == pytest.approx(0.25)  # 2.5 mm/s for 0.1 s
 
 
 def test_feed_override_change_keeps_progress_and_force_continuous():

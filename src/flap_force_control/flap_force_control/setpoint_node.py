@@ -243,7 +243,7 @@ class SetpointRunner:
     def restart(self, t: float):
         """Restart the profile clock and the path at time ``t`` [s]; the filter keeps its state."""
         self.t0 = float(t)
-        self.t_prev = None
+        self.t_prev = self.t0
         self._restart_path()
 
     def _restart_path(self):
@@ -401,8 +401,9 @@ class SetpointRunner:
 def _specs():
     S = ParamSpec
     return [
-        S('rate', 1000.0, 'Publishing rate of force_setpoint (the controller interpolates nothing: '
-          'match its control rate).', 'Hz', 1.0, 5000.0, read_only=True),
+        S('rate', 500.0, 'Publishing rate of force_setpoint (the controller holds the latest one: '
+          'at 500 Hz the hold costs at most 2 ms of the reference, 0.38 N on the paper\'s sine).',
+          'Hz', 1.0, 5000.0, read_only=True),
         S('frame_id', 'tool_contact', 'header.frame_id of the setpoints.', read_only=True),
         S('diagnostics_period', 1.0, 'Period of the /diagnostics report.', 's', 0.05, 60.0,
           read_only=True),
