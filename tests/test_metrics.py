@@ -312,3 +312,22 @@ def test_building_blocks_check_inputs():
         align_by_time([0.0], [1.0], [1.0, 0.0], [1.0, 2.0])
     with pytest.raises(ValueError, match='a has 2 samples but t_a has 1'):
         align_by_time([0.0], [1.0, 2.0], [1.0], [1.0])
+
+
+def test_window_scalar_fast_path_equals_array_path():
+    t, r, y, u, lim = _random_run(n=2500)
+    a, b = WindowedMetrics(0.7, capacity=8), WindowedMetrics(0.7)
+    for k in range(t.size):
+        a.add(float(t[k]), float(r[k]), float(y[k]), float(u[k]), bool(lim[k]))
+    b.add(t, r, y, u, lim)
+    for x, z in zip(a.arrays(), b.arrays()):
+        np.testing.assert_array_equal(x, z)
+    np.testing.assert_allclose(np.array(list(a.compute().to_dict().values()), float),
+                               np.array(list(b.compute().to_dict().values()), float), rtol=1e-12)
+
+
+@pytest.mark.parametrize('bad, match', [((float('nan'), 0.0, 0.0), 't contains'),
+                                        ((0.0, 0.0, float('inf')), 'y contains')])
+def test_window_scalar_rejects_non_finite(bad, match):
+    with pytest.raises(ValueError, match=match):
+        WindowedMetrics(1.0).add(*bad)

@@ -653,6 +653,9 @@ class WindowedMetrics:
             Mismatched lengths, non-finite or non-monotone time, time going backwards,
             non-finite force.
         """
+        if isinstance(t, (float, int)) and isinstance(r, (float, int)) and isinstance(y, (float, int)):
+            self._add_scalar(float(t), float(r), float(y), u, limited)
+            return
         t = _check_time(t)
         m = t.size
         r = _as_1d('r', r, m)
@@ -692,6 +695,33 @@ class WindowedMetrics:
         self._u[idx] = u
         self._lim[idx] = lim
         self._count += m
+
+    def _add_scalar(self, t: float, r: float, y: float, u, limited) -> None:
+        """Fast path of :meth:`add` for one sample of Python scalars (same checks)."""
+        for name, v in (('t', t), ('r', r), ('y', y)):
+            if not math.isfinite(v):
+                raise ValueError(f'{name} contains 1 non-finite value(s) (NaN or inf)')
+        cap = self._t.size
+        if self._count:
+            last = float(self._t[(self._start + self._count - 1) % cap])
+            if t < last:
+                raise ValueError(f't must be non-decreasing (monotone): sample at {t!r} '
+                                 f'is before the latest sample at {last!r}')
+            # drop samples older than the window (usually 0 or 1 per sample)
+            t_min = t - self.window_s
+            while self._count and self._t[self._start] < t_min:
+                self._start = (self._start + 1) % cap
+                self._count -= 1
+        if self._count + 1 > cap:
+            self._grow()
+            cap = self._t.size
+        i = (self._start + self._count) % cap
+        self._t[i] = t
+        self._r[i] = r
+        self._y[i] = y
+        self._u[i] = float('nan') if u is None else float(u)
+        self._lim[i] = -1 if limited is None else int(bool(limited))
+        self._count += 1
 
     def arrays(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Copies of the held samples in time order: ``t, r, y, u, limited_code``.
