@@ -35,9 +35,7 @@ carries ``mode``, ``progress`` (arc length / path length, in [0, 1]; 0 outside p
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-import os
 import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -162,6 +160,7 @@ class LimitActivity:
     accel: bool = False   # |d2F/dt2| at accel_max
 
     def merge(self, other: 'LimitActivity'):
+        """Or ``other`` into this record."""
         self.force |= other.force
         self.rate |= other.rate
         self.accel |= other.accel
@@ -505,9 +504,24 @@ class Build:
 
 
 def build(values: Mapping[str, Any], previous: Build | None = None) -> Build:
-    """Turn parameter values into the runner's objects; ValueError with the core's reason if refused.
+    """Turn parameter values into the runner's objects.
 
-    The path file is read again only when ``path_file`` changed.
+    Parameters
+    ----------
+    values : mapping
+        ``{parameter name: value}`` for every spec in :data:`SPECS` (SI units).
+    previous : Build, optional
+        The active build; its path is reused when ``path_file`` did not change.
+
+    Returns
+    -------
+    Build
+
+    Raises
+    ------
+    ValueError
+        With the core's reason (a :class:`~flap_force_control.path.PathFileError` names the file,
+        the line and the reason).
     """
     v = values
     if len(v['joint_origin']) != 3:
@@ -555,7 +569,18 @@ def build(values: Mapping[str, Any], previous: Build | None = None) -> Build:
 # node
 # ------------------------------------------------------------------------------------------------
 class SetpointGenerator(Node):
-    """Publishes ``force_setpoint`` at ``rate`` from a profile or along a CNC path."""
+    """Publishes ``force_setpoint`` at ``rate`` from a profile or along a CNC path.
+
+    Topics: publishes ``force_setpoint`` (ForceSetpoint, SETPOINT_QOS) and ``/diagnostics``;
+    subscribes ``joint_states`` (JointState, CNC X/Y/Z in m, used with
+    ``progress_source = joint_states``). Parameters: :data:`SPECS`. Keyword arguments go to
+    ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    ValueError
+        At start-up, for a refused parameter value or a malformed path file.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('setpoint_generator', **kwargs)
@@ -731,6 +756,7 @@ class SetpointGenerator(Node):
 
 
 def main(args=None):
+    """Console script ``setpoint_generator``: exit 0, or 2 when the start-up parameters are refused."""
     sys.exit(rc.run(lambda: SetpointGenerator(), args=args))
 
 
