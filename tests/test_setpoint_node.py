@@ -317,6 +317,10 @@ def test_runtime_core_refusal_names_reason(rig_factory):
     assert not res.successful and 'f_max' in res.reason
     assert rig.set(mode='step')[0].successful  # and a mode switch applies at once
     assert rig.node.runner.config.mode == 'step'
+    t0 = rig.node.runner.t0
+    rig.collect(2)
+    assert rig.set(mode='step')[0].successful  # the same mode again restarts the profile clock
+    assert rig.node.runner.t0 > t0
 
 
 def test_startup_with_bad_file_exits_2(domain_id, tmp_path):
