@@ -14,6 +14,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>flap_force_msgs</exec_depend>
   <!-- The contact model and the plant (nominal model, offline harness) live in flap_force_sim:
        the dependency between the two packages points this way only. -->

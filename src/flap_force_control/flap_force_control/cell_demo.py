@@ -217,7 +217,12 @@ def main(argv=None) -> int:
         log('no bag was written')
         return status or 1
     from .analyze_bag import AnalysisOptions, analyze_bag, format_table, make_figures, make_report
-    result = analyze_bag(bag, AnalysisOptions())
+    from .bagio import BagError
+    try:
+        result = analyze_bag(bag, AnalysisOptions())
+    except BagError as exc:
+        log(f'cannot analyse the run: {exc}; process logs are in {out}')
+        return status or 1
     images = make_figures([result])
     for name, png in images.items():
         (out / name).write_bytes(png)
