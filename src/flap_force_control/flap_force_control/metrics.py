@@ -39,7 +39,6 @@ from dataclasses import asdict, dataclass
 from typing import Optional, Tuple
 
 import numpy as np
-from scipy import signal
 
 __all__ = [
     'RATE_ESTIMATE_INTERVALS',
@@ -51,6 +50,7 @@ __all__ = [
     'MetricsAccumulator',
     'WindowedMetrics',
     'align_by_time',
+    'preload',
 ]
 
 #: Number of leading sample intervals whose median defines the command's sample rate for
@@ -58,6 +58,19 @@ __all__ = [
 RATE_ESTIMATE_INTERVALS = 1000
 
 _HP_ORDER = 2
+
+
+def _signal():
+    """``scipy.signal``, imported on first use (it takes seconds to import; nodes that
+    import this module should start fast)."""
+    from scipy import signal
+    return signal
+
+
+def preload() -> None:
+    """Import ``scipy.signal`` now (about 1-2 s), e.g. from a background thread at node
+    start, so that the first chattering computation does not stall an executor."""
+    _signal()
 
 
 # --------------------------------------------------------------------------------------
@@ -179,7 +192,7 @@ def highpass_sos(cutoff_hz: float, sample_rate_hz: float) -> Optional[np.ndarray
     fs = float(sample_rate_hz)
     if not math.isfinite(fs) or fs <= 0.0 or fs <= 2.0 * c:
         return None
-    return signal.butter(_HP_ORDER, c, btype='highpass', fs=fs, output='sos')
+    return _signal().butter(_HP_ORDER, c, btype='highpass', fs=fs, output='sos')
 
 
 def _rate_from_prefix(t: np.ndarray) -> float:
@@ -262,8 +275,8 @@ def chattering_hf_rms(t, u, cutoff_hz: float = 10.0, *, sample_rate_hz: Optional
     sos = highpass_sos(cutoff_hz, fs)
     if sos is None:
         return float('nan')
-    zi = signal.sosfilt_zi(sos) * u[0]
-    h, _ = signal.sosfilt(sos, u, zi=zi)
+    zi = _signal().sosfilt_zi(sos) * u[0]
+    h, _ = _signal().sosfilt(sos, u, zi=zi)
     return float(np.sqrt(np.mean(h * h)))
 
 
@@ -422,11 +435,11 @@ class MetricsAccumulator:
         if self._sos is None:
             self._hf_state = 'undefined'
             return
-        self._zi = signal.sosfilt_zi(self._sos) * u0
+        self._zi = _signal().sosfilt_zi(self._sos) * u0
         self._hf_state = 'running'
 
     def _filter(self, u: np.ndarray) -> None:
-        h, self._zi = signal.sosfilt(self._sos, u, zi=self._zi)
+        h, self._zi = _signal().sosfilt(self._sos, u, zi=self._zi)
         self._hf_sum_sq += float(np.dot(h, h))
 
     def _flush_buffer(self) -> None:
@@ -466,7 +479,7 @@ class MetricsAccumulator:
                 if sos is None:
                     hf = nan
                 else:
-                    h, _ = signal.sosfilt(sos, ub, zi=signal.sosfilt_zi(sos) * ub[0])
+                    h, _ = _signal().sosfilt(sos, ub, zi=_signal().sosfilt_zi(sos) * ub[0])
                     hf = math.sqrt(float(np.dot(h, h)) / n)
             elif state == 'running':
                 hf = math.sqrt(hf_sum / n)
