@@ -194,6 +194,39 @@ def test_path_segments_from_arc_length(tmp_path):
     np.testing.assert_allclose(segs[2]["arc_length_end"], 100.0, atol=1e-9)
 
 
+def test_sparse_sine_setpoint_is_one_segment(tmp_path):
+    # 70 + 60 sin(pi t) published at 10 Hz with its derivatives: no spurious steps, although
+    # consecutive setpoints differ by up to 19 N
+    ts = make_typestore()
+    T = ts.types
+    H = T['std_msgs/msg/Header']
+    w = BagWriter(tmp_path / 'b', ts)
+    w.add_topic('/force', CONTRACT_TYPES['force'])
+    w.add_topic('/force_setpoint', CONTRACT_TYPES['force_setpoint'])
+    V3 = T['geometry_msgs/msg/Vector3']
+    for k in range(2000):
+        ns = T0_NS + k * 1_000_000
+        t = k * 1e-3
+        hdr = H(stamp=T['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9),
+                frame_id='')
+        if k % 100 == 0:
+            sp = T['flap_force_msgs/msg/ForceSetpoint'](
+                header=hdr, force=70 + 60 * math.sin(math.pi * t),
+                force_rate=60 * math.pi * math.cos(math.pi * t),
+                force_accel=-60 * math.pi ** 2 * math.sin(math.pi * t), arc_length=0.0,
+                curvature_radius=math.inf)
+            w.write('/force_setpoint', ns, ts.serialize_cdr(sp, sp.__msgtype__))
+        m = T['geometry_msgs/msg/WrenchStamped'](header=hdr, wrench=T['geometry_msgs/msg/Wrench'](
+            force=V3(x=0.0, y=0.0, z=70 + 60 * math.sin(math.pi * t)),
+            torque=V3(x=0.0, y=0.0, z=0.0)))
+        w.write('/force', ns, ts.serialize_cdr(m, m.__msgtype__))
+    w.close()
+    segs = ab.analyze_bag(tmp_path / 'b').to_dict()['segments']
+    assert [s['kind'] for s in segs] == ['start']
+    # the 3rd-order remainder (up to 60 pi^3 dt^3 / 6 = 0.31 N) does exceed a 0.1 N threshold
+    assert len(ab.analyze_bag(tmp_path / 'b', ab.AnalysisOptions(step_threshold=0.1)).segments) > 1
+
+
 def test_out_of_order_stamps_are_skipped_and_counted(tmp_path):
     def swap(k, ns):   # samples 100 and 101 swap their stamps
         return ns + 1_000_000 if k == 100 else ns - 1_000_000 if k == 101 else ns

@@ -18,7 +18,7 @@ What is computed (definitions in :mod:`flap_force_control.metrics`):
 * chattering and saturation on the time base of ``valve_command`` (its own stamps:
   voltage and ``limited``); without ``valve_command`` the command of ``controller_state``
   is used (``limited`` = command differs from command_raw);
-* segments: a new segment starts where the setpoint jumps (``|dF - F' dt|`` above
+* segments: a new segment starts where the setpoint jumps (``|dF - F' dt - F'' dt^2/2|`` above
   ``--step-threshold``, kind ``step``) or where path mode starts, ends or restarts
   (``arc_length`` leaves or returns to 0 or decreases; kind ``path`` / ``hold``); each
   segment gets the same metrics, with the settling window counted from its start.
@@ -264,18 +264,19 @@ class _SetpointTrack:
         self.opts = opts
         self.segments: List[Segment] = []
         self.carry: Optional[Tuple[int, float, int]] = None   # last (stamp, force, seg)
-        self._prev = None  # (stamp, force, rate, arc)
+        self._prev = None  # (stamp, force, rate, arc, accel)
 
     def _segment_of(self, rec) -> int:
-        ns, force, rate, arc = rec
+        ns, force, rate, arc, accel = rec
         t = (ns - self.t0_ns) * 1e-9
         kind = None
         if self._prev is None:
             kind = 'start'
         else:
-            pns, pf, prate, parc = self._prev
+            pns, pf, prate, parc, paccel = self._prev
             dt = (ns - pns) * 1e-9
-            if abs(force - pf - prate * dt) > self.thr:
+            predicted = pf + prate * dt + 0.5 * paccel * dt * dt
+            if abs(force - predicted) > self.thr:
                 kind = 'step'
             elif (parc == 0.0) != (arc == 0.0) or arc < parc:
                 kind = 'path' if arc != 0.0 else 'hold'
@@ -381,7 +382,7 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
     try:
         sp_s = _Stream(path, typestore, opts.time_source, names['force_setpoint'],
                        lambda m: (float(m.force), float(m.force_rate),
-                                  float(m.arc_length)))
+                                  float(m.arc_length), float(m.force_accel)))
         streams.append(sp_s)
         track = _SetpointTrack(sp_s, t0, opts.step_threshold, opts)
         acc = MetricsAccumulator(settle_time=opts.settle_time, hf_cutoff_hz=opts.hf_cutoff_hz)
@@ -438,7 +439,7 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
             streams.append(cmd_s)
             sp2 = _Stream(path, typestore, opts.time_source, names['force_setpoint'],
                           lambda m: (float(m.force), float(m.force_rate),
-                                     float(m.arc_length)))
+                                     float(m.arc_length), float(m.force_accel)))
             streams.append(sp2)
             track2 = _SetpointTrack(sp2, t0, opts.step_threshold, opts)
             cmd_acc = MetricsAccumulator(hf_cutoff_hz=opts.hf_cutoff_hz)
