@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 import signal
+import subprocess
 import time
 
 import pytest
@@ -165,3 +166,16 @@ def test_recorder_refuses_bad_storage(tmp_path, ros_context):
     with pytest.raises(BagError, match="storage must be 'mcap' or 'sqlite3'"):
         Recorder(context=ros_context, parameter_overrides=[
             Parameter('output', value=str(tmp_path / 'b')), Parameter('storage', value='bag')])
+
+
+def test_recorder_executable_refuses_bad_parameters(tmp_path, domain_id):
+    (tmp_path / 'exists').mkdir()
+    for args, needle in ((['-p', f'output:={tmp_path / "exists"}'], 'exists already'),
+                         (['-p', f'output:={tmp_path / "b"}', '-p', 'qos_depth:=0'],
+                          'qos_depth must be >= 1')):
+        proc = ros_helpers.start('flap_force_control', 'recorder', domain_id,
+                                 ['--ros-args', *args], stderr=subprocess.PIPE)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 2, (out, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0], err

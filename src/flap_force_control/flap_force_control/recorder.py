@@ -125,6 +125,9 @@ class Recorder(Node):
         depth = int(declare('qos_depth', 1000, 'subscription history depth [-]'))
         diag_period = float(declare('diagnostics_period', 1.0, '/diagnostics period [s]'))
 
+        if self._max_queue < 1 or depth < 1 or not diag_period > 0.0:
+            raise BagError(f'max_queue and qos_depth must be >= 1 and diagnostics_period > 0 '
+                           f'(got {self._max_queue}, {depth}, {diag_period})')
         if not output:
             output = time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S', time.gmtime())
         self.bag_path = output
@@ -314,8 +317,10 @@ class Recorder(Node):
         return st
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
     """Console script ``recorder``: record until SIGINT/SIGTERM, then close the bag.
+
+    Returns the exit status: 0, or 2 when the parameters are refused (one line on stderr).
 
     rclpy's own signal handlers are replaced by handlers that only set a flag, so the bag
     is closed (and the final status logged and published) while the context is still
@@ -328,6 +333,7 @@ def main(args=None) -> None:
         previous[sig] = signal.signal(sig, lambda signum, frame: stop.set())
     node = None
     executor = None
+    status = 0
     try:
         node = Recorder()
         executor = SingleThreadedExecutor()
@@ -337,7 +343,8 @@ def main(args=None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except BagError as err:
-        print(f'recorder: {err}', file=sys.stderr, flush=True)
+        print(f'recorder: {" ".join(str(err).split())}', file=sys.stderr, flush=True)
+        status = 2
     finally:
         if node is not None:
             node.close_bag()
@@ -349,7 +356,8 @@ def main(args=None) -> None:
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    return status
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
