@@ -143,7 +143,7 @@ def test_deterministic_for_a_seed():
 
 def test_bad_inputs_are_refused():
     with pytest.raises(ValueError, match="dt_sim"):
-        PneumaticPlant(PlantParams(), dt_sim=1e-3)   # too long for the LuGre bristle
+        PneumaticPlant(PlantParams(), dt_sim=0.0)
     with pytest.raises(ValueError, match="sensor_rate"):
         PneumaticPlant([PlantParams(), PlantParams(sensor_rate=500.0)])
     pl = PneumaticPlant(PlantParams())
@@ -157,3 +157,36 @@ def test_bad_inputs_are_refused():
         pl.reset(force=500.0)
     with pytest.raises(ValueError, match="stroke"):
         pl.reset(gap=0.03)
+
+
+def test_coarse_dt_sim_stays_stable_in_fast_free_motion():
+    # full supply over the whole stroke (about 1 m/s): the bristle pole sigma0 |v| / F_c
+    # would make a fixed 1 ms RK4 step blow up; the step is refined where needed
+    p = PlantParams(surface_position=0.06, **QUIET)
+    fine = PneumaticPlant(p, dt_sim=2e-5)
+    coarse = PneumaticPlant(p, dt_sim=1e-3)
+    vmax = 0.0
+    for pl in (fine, coarse):
+        pl.reset(gap=0.06)  # fully retracted
+    for _ in range(60):
+        fine.step(10.0, 1e-3)
+        coarse.step(10.0, 1e-3)
+        vmax = max(vmax, fine.state[0, 3])
+        assert np.all(np.isfinite(coarse.state))
+    assert vmax > 0.5
+    np.testing.assert_allclose(coarse.state[0, 2], fine.state[0, 2], atol=1e-4)
+    np.testing.assert_allclose(coarse.pressure, fine.pressure, rtol=1e-3)
+
+
+def test_coarse_dt_sim_accurate_in_contact():
+    p = PlantParams(**QUIET)
+    fine = PneumaticPlant(p, dt_sim=1e-5)
+    coarse = PneumaticPlant(p, dt_sim=5e-4)
+    for pl in (fine, coarse):
+        pl.reset(force=60.0)
+    err = 0.0
+    for k in range(150):
+        fine.step(_profile(k), 1e-3)
+        coarse.step(_profile(k), 1e-3)
+        err = max(err, abs(fine.true_force[0] - coarse.true_force[0]))
+    assert err < 0.01

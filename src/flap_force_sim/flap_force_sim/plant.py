@@ -63,10 +63,11 @@ __all__ = [
 STATE_NAMES = ("valve_area", "pressure", "position", "velocity", "bristle", "sensor_filter")
 #: Number of states per plant.
 NX = len(STATE_NAMES)
-#: Highest slide speed the RK4 step is checked against for the stiff LuGre bristle [m/s].
-V_DESIGN = 2.5
-#: Real-axis stability limit of classical RK4 (|lambda h| below it) [-].
-RK4_LIMIT = 2.78
+#: Largest |lambda h| the integrator allows for the model's fastest pole (classical RK4
+#: is stable up to 2.78 on the real axis and 2.83 on the imaginary axis) [-].
+STABLE_STEP = 2.5
+#: Most RK4 sub-steps one interval may take before the state is declared diverged [-].
+MAX_SUBSTEPS = 100000
 
 
 class Measurement(NamedTuple):
@@ -167,6 +168,7 @@ class _Coeffs:
         self.npoly = arr(lambda p: p.polytropic_index)
         self.nRT = self.npoly * R * arr(lambda p: p.temperature)
         self.Sq = arr(lambda p: p.piston_area)
+        self.npSq = self.npoly * self.Sq
         self.Vw = arr(lambda p: p.dead_volume)
         self.rho1 = arr(lambda p: p.leak_coefficient)
         self.P1 = arr(lambda p: p.p_atm)
@@ -266,23 +268,29 @@ def _deriv_vec(t, X, Scmd, c):
     """Time derivative of the (6, n) state for a held valve-area command ``Scmd``."""
     Sv, P, l, v, z, Fs = X
     Ps = c.Ps0 + c.Psa * np.sin(c.ws * t) if c.has_ripple else c.Ps0
-    Sin = np.maximum(Sv, 0.0)
-    mdot = c.dsq * (Sin * _orifice_vec(Ps, P, c) - (Sin - Sv) * _orifice_vec(P, c.P1, c))
-    mdot -= c.rho1 * (P - c.P1)
-    V = c.Vw + c.Sq * l
-    dP = (c.nRT * mdot - c.npoly * c.Sq * P * v) / V
+    # one orifice per plant: supply -> chamber when the spool is open to supply, else
+    # chamber -> exhaust; dsq S_v phi is then the net inflow in both cases
+    to_supply = Sv > 0.0
+    mdot = c.dsq * Sv * _orifice_vec(np.where(to_supply, Ps, P), np.where(to_supply, P, c.P1), c)
+    dP = (c.nRT * (mdot - c.rho1 * (P - c.P1)) - c.npSq * P * v) / (c.Vw + c.Sq * l)
     Fc, _ = _contact_vec(t, l, v, c)
     e = np.exp(-(v * v) * c.ivs2)
-    g = c.Fc + c.dF * e
-    dz = v - c.s0 * np.abs(v) * z / g
-    Ff = c.s0 * z + c.s1 * e * dz + c.s2 * v
-    pen_lo = np.maximum(-l, 0.0)
-    pen_hi = np.maximum(l - c.L, 0.0)
-    Fst = (np.maximum(c.kst * pen_lo - c.cst * v, 0.0) * (pen_lo > 0.0)
-           - np.maximum(c.kst * pen_hi + c.cst * v, 0.0) * (pen_hi > 0.0))
-    a = (c.Sq * (P - c.P1) - Ff - Fc + c.Fg - (c.Frs0 + c.krs * l) + Fst) * c.im
-    dFs = (Fc + c.mt * (a - c.gcos) - Fs) * c.its
-    return np.stack(((Scmd - Sv) * c.itv, dP, v, a, dz, dFs))
+    dz = v - c.s0 * np.abs(v) * z / (c.Fc + c.dF * e)
+    F = c.Sq * (P - c.P1) - (c.s0 * z + c.s1 * e * dz + c.s2 * v) - Fc + c.Fg - (c.Frs0 + c.krs * l)
+    if np.any((l < 0.0) | (l > c.L)):
+        pen_lo = np.maximum(-l, 0.0)
+        pen_hi = np.maximum(l - c.L, 0.0)
+        F = F + (np.maximum(c.kst * pen_lo - c.cst * v, 0.0) * (pen_lo > 0.0)
+                 - np.maximum(c.kst * pen_hi + c.cst * v, 0.0) * (pen_hi > 0.0))
+    a = F * c.im
+    out = np.empty((NX, Sv.shape[0]))
+    out[0] = (Scmd - Sv) * c.itv
+    out[1] = dP
+    out[2] = v
+    out[3] = a
+    out[4] = dz
+    out[5] = (Fc + c.mt * (a - c.gcos) - Fs) * c.its
+    return out
 
 
 def _rk4_vec(X, t, h, nsub, Scmd, c):
@@ -414,7 +422,11 @@ class PneumaticPlant:
         single runs with the same seed; each is deterministic for a given seed and n.
     dt_sim : float
         Largest RK4 sub-step [s] (default 50 us). Each ``step`` is split into equal
-        sub-steps no longer than this.
+        sub-steps no longer than this, and shorter where the model's fastest pole needs
+        it for RK4 stability (``|lambda h| <= 2.5``): the end stops, sensor filter,
+        spool, contact and sticking-bristle modes (fixed), and the LuGre bristle pole
+        ``sigma0 |v| / F_c``, which grows with the slide speed. So a coarse ``dt_sim``
+        (e.g. 0.5 ms for Monte Carlo runs) stays stable in fast free motion.
     fast_path : bool
         Use the scalar (plain-float) integrator when ``n == 1`` (default True). Same
         equations; about 10x faster for one plant.
@@ -451,14 +463,6 @@ class PneumaticPlant:
         rates = {p.sensor_rate for p in plist}
         if len(rates) > 1:
             raise ValueError(f"sensor_rate must be the same for all plants of a batch, got {sorted(rates)}")
-        for i, p in enumerate(plist):
-            lam = p.bristle_stiffness * V_DESIGN / p.friction_coulomb
-            if lam * dt_sim > RK4_LIMIT:
-                raise ValueError(
-                    f"dt_sim = {dt_sim!r} s is too long for plant {i}: the LuGre bristle "
-                    f"(bristle_stiffness {p.bristle_stiffness!r} N/m, friction_coulomb "
-                    f"{p.friction_coulomb!r} N) has a pole of {lam:.3g} 1/s at "
-                    f"{V_DESIGN} m/s; RK4 needs dt_sim <= {RK4_LIMIT / lam:.3g} s")
         self.params = plist
         self.n = len(plist)
         self.dt_sim = float(dt_sim)
@@ -469,6 +473,8 @@ class PneumaticPlant:
         self.contact_models = tuple(cache.setdefault(p.contact, ContactModel(p.contact))
                                     for p in plist)
         self._rng = np.random.default_rng(seed)
+        c = self._c
+        self._pnoise = bool(np.any(c.pnoise != 0.0))
         self._update_contact()
         self.reset()
 
@@ -493,6 +499,15 @@ class PneumaticPlant:
         # damped_force of ContactModel: c(d) = 2 zeta sqrt(1.5 C_z sqrt(d) m) = cd d^(1/4)
         c.cd = 2.0 * c.zeta * np.sqrt(1.5 * Cz * c.m)
         self._kernel = None
+        self._refresh_bounds()
+
+    def _refresh_bounds(self):
+        c = self._c
+        self._a_bound = (c.Sq * (c.Ps0 + c.Psa - c.P1) + c.Fc + c.dF + c.m * c.grav
+                         + c.Frs0 + c.krs * c.L) * c.im
+        self._lam_static = self._static_stiffness()
+        self._sig_over_fc0 = float(c.s0[0] / c.Fc[0])
+        self._a_bound0 = float(self._a_bound[0])
 
     def _scalar(self):
         if self._kernel is None:
@@ -507,21 +522,59 @@ class PneumaticPlant:
         return np.where(U > c.u_dh, c.k_in * (U - c.u_dh),
                         np.where(U < c.u_dl, c.k_ex * (U - c.u_dl), 0.0))
 
+    def _static_stiffness(self) -> float:
+        """Largest state-independent rate of the model over all plants [1/s] (RK4 step bound)."""
+        c = self._c
+        k_contact = 1.5 * c.Cz * np.sqrt(2e-3)  # contact stiffness at 2 mm infeed (several kN)
+        lam = np.maximum.reduce([
+            np.sqrt(c.kst * c.im) + 0.5 * c.cst * c.im,      # end stop
+            c.its, c.itv,                                    # sensor filter, spool
+            c.nRT / c.Vw * c.dsq * (c.k_in * (c.u_max - c.u_dh)) * c.lam_slope,  # laminar flow
+            np.sqrt(c.s0 * c.im) + c.s1 * c.im,              # sticking bristles
+            np.sqrt(k_contact * c.im) + c.cd * 0.2 * c.im,   # contact mode
+        ])
+        return float(np.max(lam))
+
+    def _nsub(self, T: float, v) -> int:
+        """Sub-steps for an interval T: at most dt_sim long, and RK4-stable for the bristles."""
+        n0 = math.ceil(T / self.dt_sim * (1.0 - 1e-12))
+        # LuGre bristle pole sigma0 |v| / F_c, with the speed the slide can gain within T
+        c = self._c
+        if self.n == 1:
+            lam_b = self._sig_over_fc0 * (abs(float(v[0])) + self._a_bound0 * T)
+        else:
+            lam_b = float(np.max(c.s0 / c.Fc * (np.abs(v) + self._a_bound * T)))
+        lam = max(self._lam_static, lam_b)
+        if not lam * T < MAX_SUBSTEPS * STABLE_STEP:   # also catches NaN
+            raise FloatingPointError(
+                f"plant state diverged or too stiff: {lam!r} 1/s needs more than "
+                f"{MAX_SUBSTEPS} sub-steps in {T!r} s")
+        return max(1, n0, math.ceil(T * lam / STABLE_STEP))
+
     def _integrate(self, t, T, Scmd):
-        if T <= 0.0:
+        if T <= 1e-15:
             return
-        nsub = max(1, math.ceil(T / self.dt_sim * (1.0 - 1e-12)))
+        nsub = self._nsub(T, self._X[3])
         h = T / nsub
         if self.n == 1 and self.fast_path:
             x = self._scalar()(self._X[:, 0].tolist(), t, h, nsub, float(Scmd[0]))
             self._X[:, 0] = x
         else:
             self._X = _rk4_vec(self._X, t, h, nsub, Scmd, self._c)
+        if not np.all(np.isfinite(self._X)):
+            raise FloatingPointError(f"plant state became non-finite at t = {t + T!r} s")
 
     def _sample(self):
         c = self._c
+        if self.n == 1:
+            self._y = self._X[5] + c.bias + c.noise * self._rng.standard_normal()
+            if self._pnoise:
+                self._yp = self._X[1] + c.pnoise * self._rng.standard_normal()
+            else:
+                self._yp = self._X[1].copy()
+            return
         self._y = self._X[5] + c.bias + c.noise * self._rng.standard_normal(self.n)
-        if np.any(c.pnoise != 0.0):
+        if self._pnoise:
             self._yp = self._X[1] + c.pnoise * self._rng.standard_normal(self.n)
         else:
             self._yp = self._X[1].copy()
@@ -631,8 +684,8 @@ class PneumaticPlant:
                 self._sample()
                 self._k += 1
             else:
-                self._integrate(t, t_end - t, Scmd)
-                t = t_end
+                if t_end - t > tol:
+                    self._integrate(t, t_end - t, Scmd)
                 break
         self._t = t_end
 
@@ -669,6 +722,25 @@ class PneumaticPlant:
     def true_force(self) -> np.ndarray:
         """Noise-free contact force of each plant now (damped, >= 0) [N], shape (n,)."""
         F, _ = _contact_vec(self._t, self._X[2], self._X[3], self._c)
+        return np.broadcast_to(F, (self.n,)).copy()
+
+    def contact_force(self, x, t: float | None = None) -> np.ndarray:
+        """Noise-free contact force [N] of a given state, a pure function (no side effects).
+
+        Parameters
+        ----------
+        x : array_like
+            State, shape (n, nx) or flattened (n * nx,).
+        t : float, optional
+            Time [s] for the surface disturbances; default the plant time.
+
+        Returns
+        -------
+        ndarray
+            Contact force per plant [N], shape (n,).
+        """
+        X = np.asarray(x, dtype=float).reshape(self.n, NX).T
+        F, _ = _contact_vec(self._t if t is None else float(t), X[2], X[3], self._c)
         return np.broadcast_to(F, (self.n,)).copy()
 
     @property
@@ -730,6 +802,7 @@ class PneumaticPlant:
             raise ValueError("supply pressure must be finite and exceed atmosphere plus ripple")
         c.Ps0 = p
         self._kernel = None
+        self._refresh_bounds()
 
     def set_curvature_radius(self, radius):
         """Set the signed workpiece curvature radius R_jq at the contact [m].

@@ -1,0 +1,172 @@
+#!/usr/bin/env python3
+"""Plant simulation speed and accuracy: fixed-step RK4 (scalar and batched) vs scipy solve_ivp.
+
+A script, not a test: prints a table of simulated seconds per wall second for one plant and
+for Monte Carlo batches of 100 and 1000 plants under a fixed valve-command profile updated
+at 1 kHz (zero-order hold), with the maximum contact-force error of each run against a
+tight reference (the same RK4 with a 10 us step; solve_ivp DOP853 at rtol 1e-10 agrees
+with it to better than 1e-6 N). Pure numpy/scipy, no ROS.
+
+Run from the repository root::
+
+    PYTHONPATH=src/flap_force_sim python benchmarks/bench_plant.py [--quick]
+
+Wall times are the best of ``--repeat`` runs (default 3) to damp interference from other
+processes on the machine; every ratio in one printed table comes from the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src",
+                                "flap_force_sim"))
+
+from flap_force_sim.params import PlantParams  # noqa: E402
+from flap_force_sim.plant import PneumaticPlant  # noqa: E402
+
+DT = 1e-3          # control period [s]
+F0 = 60.0          # start: preloaded equilibrium [N]
+DT_REF = 1e-5      # reference RK4 step [s]
+ATOL = np.array([1e-12, 1.0, 1e-9, 1e-7, 1e-10, 1e-5])  # solve_ivp absolute tolerances per state
+
+
+def profile(k: int) -> float:
+    """Valve command [V] of control period k: intake and exhaust, through the dead band."""
+    t = k * DT
+    return 5.0 + 1.2 * math.sin(2 * math.pi * 4 * t) + 0.3 * math.sin(2 * math.pi * 37 * t)
+
+
+def monte_carlo(n: int, seed: int = 1) -> list[PlantParams]:
+    """n plants with parameters spread about the defaults (plant 0 nominal)."""
+    rng = np.random.default_rng(seed)
+    base = PlantParams(sensor_noise_rms=0.0)
+    out = [base]
+    for _ in range(n - 1):
+        f = lambda s: float(1.0 + s * rng.uniform(-1.0, 1.0))  # noqa: E731
+        out.append(base.replace(
+            mass=base.mass * f(0.1), p_supply=base.p_supply * f(0.08),
+            friction_coulomb=base.friction_coulomb * f(0.2),
+            friction_static=base.friction_coulomb * 1.5 * f(0.05) * 1.2,
+            viscous=base.viscous * f(0.2), dead_volume=base.dead_volume * f(0.2),
+            leak_coefficient=base.leak_coefficient * f(0.5), valve_tau=base.valve_tau * f(0.2),
+            u_deadband_high=5.2 + 0.05 * rng.uniform(-1, 1),
+            u_deadband_low=4.8 + 0.05 * rng.uniform(-1, 1),
+            contact={"E_bundle": base.contact.E_bundle * f(0.2)}))
+    return out
+
+
+def run_rk4(plist, T, dt_sim=5e-5, fast=True):
+    """Fixed-step RK4 through PneumaticPlant.step; returns (wall s, forces (steps, n))."""
+    plant = PneumaticPlant(plist, dt_sim=dt_sim, fast_path=fast)
+    plant.reset(force=F0)
+    steps = int(round(T / DT))
+    F = np.empty((steps, plant.n))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        plant.step(profile(k), DT)
+        F[k] = plant.true_force
+    return time.perf_counter() - t0, F
+
+
+def run_ivp(plist, T, method="RK45", rtol=1e-6):
+    """scipy solve_ivp over each control period on the same rhs; returns (wall s, forces)."""
+    plant = PneumaticPlant(plist)
+    plant.reset(force=F0)
+    y = plant.state.ravel()
+    atol = np.tile(ATOL, plant.n)
+    steps = int(round(T / DT))
+    F = np.empty((steps, plant.n))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        u = profile(k)
+        sol = solve_ivp(lambda t, x: plant.rhs(t, x, u), (k * DT, (k + 1) * DT), y,
+                        method=method, rtol=rtol, atol=atol)
+        y = sol.y[:, -1]
+        F[k] = plant.contact_force(y, (k + 1) * DT)
+    return time.perf_counter() - t0, F
+
+
+def best(fn, repeat):
+    walls, out = [], None
+    for _ in range(repeat):
+        w, out = fn()
+        walls.append(w)
+    return min(walls), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test)")
+    ap.add_argument("--repeat", type=int, default=3, help="best-of count for wall times")
+    args = ap.parse_args(argv)
+    q = 0.2 if args.quick else 1.0
+    rep = 1 if args.quick else args.repeat
+
+    plants = {1: monte_carlo(1), 100: monte_carlo(100), 1000: monte_carlo(1000)}
+    n_ref = 10  # plants of each batch checked against the reference (independent plants)
+    rows = []
+
+    def ref_forces(n, T):
+        sub = plants[n][:min(n, n_ref)]
+        _, F = run_rk4(sub, T, dt_sim=DT_REF, fast=(len(sub) == 1))
+        return F
+
+    cases = [
+        # (label, n, T, runner)
+        ("RK4 scalar path, dt_sim 50 us", 1, 2.0 * q, lambda T: run_rk4(plants[1], T)),
+        ("RK4 scalar path, dt_sim 25 us", 1, 1.0 * q, lambda T: run_rk4(plants[1], T, 2.5e-5)),
+        ("RK4 vector path, dt_sim 50 us", 1, 0.5 * q, lambda T: run_rk4(plants[1], T, fast=False)),
+        ("solve_ivp RK45 rtol 1e-6 per period", 1, 0.25 * q, lambda T: run_ivp(plants[1], T)),
+        ("solve_ivp LSODA rtol 1e-6 per period", 1, 0.25 * q,
+         lambda T: run_ivp(plants[1], T, "LSODA")),
+        ("RK4 batch, dt_sim 50 us", 100, 0.3 * q, lambda T: run_rk4(plants[100], T)),
+        ("solve_ivp RK45 rtol 1e-6 per period", 100, 0.05 * q,
+         lambda T: run_ivp(plants[100], T)),
+        ("RK4 batch, dt_sim 50 us", 1000, 0.1 * q, lambda T: run_rk4(plants[1000], T)),
+        ("solve_ivp RK45 rtol 1e-6 per period", 1000, 0.02 * q,
+         lambda T: run_ivp(plants[1000], T)),
+    ]
+    refs = {}
+    for label, n, T, fn in cases:
+        wall, F = best(lambda: fn(T), rep)
+        key = (n, round(T, 9))
+        if key not in refs:
+            refs[key] = ref_forces(n, T)
+        R = refs[key]
+        m = R.shape[1]
+        err = float(np.max(np.abs(F[:, :m] - R)))
+        rows.append((label, n, T, wall, T / wall, n * T / wall, err))
+
+    print(f"# bench_plant.py  {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+          f"numpy {np.__version__}; load average {os.getloadavg()[0]:.2f}")
+    print(f"# command profile 5 + 1.2 sin(2 pi 4 t) + 0.3 sin(2 pi 37 t) V at 1 kHz (ZOH), "
+          f"start at {F0:.0f} N; Monte Carlo spread of mass, supply, friction, volume, leak,")
+    print(f"# valve lag, dead band, contact modulus; force error vs RK4 at {DT_REF * 1e6:.0f} us "
+          f"on up to {n_ref} plants of each batch; wall = best of {rep}")
+    hdr = ("integrator", "plants", "sim s", "wall s", "x real time", "plant-s / wall s",
+           "max |dF| [N]")
+    print("| " + " | ".join(hdr) + " |")
+    print("| " + " | ".join(["---"] * len(hdr)) + " |")
+    for label, n, T, wall, rt, ps, err in rows:
+        print(f"| {label} | {n} | {T:.3g} | {wall:.3f} | {rt:.3g} | {ps:.3g} | {err:.2e} |")
+    single = rows[0]
+    batch = max(r[5] for r in rows if r[0].startswith("RK4 batch"))
+    print(f"# goals: one plant >= 1000x real time: {single[4]:.3g}x "
+          f"({'met' if single[4] >= 1000 else f'missed by {1000 / single[4]:.0f}x'}); "
+          f"batched >= 1e4 plant-s/s: {batch:.3g} "
+          f"({'met' if batch >= 1e4 else f'missed by {1e4 / batch:.0f}x'}); "
+          f"RK4 error {max(r[6] for r in rows if r[0].startswith('RK4')):.2e} N (goal 0.01 N)")
+
+
+if __name__ == "__main__":
+    main()
