@@ -265,8 +265,8 @@ def test_wrong_force_type_is_refused(tmp_path):
 # ----------------------------------------------------------------------------- CLI outputs
 def test_cli_json_plots_report(bags, tmp_path):
     js, plots, report = tmp_path / 'r.json', tmp_path / 'plots', tmp_path / 'r.html'
-    status, out, err = run_cli(bags['mcap'], bags['sqlite3'], '--json', js, '--plots', plots,
-                               '--report', report)
+    status, out, err = run_main(bags['mcap'], bags['sqlite3'], '--json', js, '--plots', plots,
+                                '--report', report, '--max-plot-points', 500)
     assert status == 0, err
     assert 'mean|e| [N]' in out and 'run_mcap' in out and 'run_sqlite3' in out
     data = json.loads(js.read_text())
