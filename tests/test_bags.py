@@ -404,6 +404,32 @@ def test_bag_without_setpoint_lists_topics(tmp_path):
         ab.analyze_bag(tmp_path / 'b')
 
 
+def test_namespaces_select_and_ambiguity_is_named(tmp_path):
+    ts = make_typestore()
+    src = tmp_path / 'src'
+    write_bag(src, topics=('force', 'force_setpoint'))
+    # the same data under two namespaces
+    w = BagWriter(tmp_path / 'two', ts)
+    r = open_reader(src)
+    try:
+        for ns in ('/cell1', '/cell2'):
+            for c in r.connections:
+                w.add_topic(ns + c.topic, c.msgtype)
+        for c, t, raw in r.messages():
+            for ns in ('/cell1', '/cell2'):
+                w.write(ns + c.topic, t, raw)
+    finally:
+        r.close()
+    w.close()
+    with pytest.raises(BagError, match='several topics match force: /cell1/force, /cell2/force; '
+                                       'choose one with --namespace'):
+        ab.analyze_bag(tmp_path / 'two')
+    got = ab.analyze_bag(tmp_path / 'two', ab.AnalysisOptions(namespace='cell2'))
+    assert got.topics == {'/cell2/force': CONTRACT_TYPES['force'],
+                          '/cell2/force_setpoint': CONTRACT_TYPES['force_setpoint']}
+    np.testing.assert_allclose(got.metrics.rms_error, AMP / math.sqrt(2), rtol=1e-9)
+
+
 def test_bag_with_empty_force_topic(tmp_path):
     write_bag(tmp_path / 'b', topics=('force_setpoint',))
     ts = make_typestore()

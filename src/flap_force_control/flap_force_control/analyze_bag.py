@@ -354,6 +354,11 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
         names = {k: find_topic(probe, k, options.namespace)
                  for k in ('force', 'force_setpoint', 'valve_command', 'controller_state')}
         missing = [k for k in REQUIRED if names[k] is None]
+        for k in missing:
+            several = sorted(t for t in probe.topics if t.endswith('/' + k))
+            if len(several) > 1:
+                raise BagError(f'{path}: several topics match {k}: {", ".join(several)}; '
+                               'choose one with --namespace')
         if missing:
             raise _missing_topics_error(path, missing, probe)
         types = {c.topic: c.msgtype for c in probe.connections}
