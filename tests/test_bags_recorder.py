@@ -160,10 +160,9 @@ def test_recorder_in_process_split_namespace_diagnostics(tmp_path, ros_context):
 def test_recorder_refuses_bad_storage(tmp_path, ros_context):
     from rclpy.parameter import Parameter
 
-    from flap_force_control.bagio import BagError
     from flap_force_control.recorder import Recorder
 
-    with pytest.raises(BagError, match="storage must be 'mcap' or 'sqlite3'"):
+    with pytest.raises(ValueError, match="parameter storage: 'bag' is not one of mcap, sqlite3"):
         Recorder(context=ros_context, parameter_overrides=[
             Parameter('output', value=str(tmp_path / 'b')), Parameter('storage', value='bag')])
 
@@ -172,7 +171,7 @@ def test_recorder_executable_refuses_bad_parameters(tmp_path, domain_id):
     (tmp_path / 'exists').mkdir()
     for args, needle in ((['-p', f'output:={tmp_path / "exists"}'], 'exists already'),
                          (['-p', f'output:={tmp_path / "b"}', '-p', 'qos_depth:=0'],
-                          'qos_depth must be >= 1')):
+                          'Parameter qos_depth out of range')):
         proc = ros_helpers.start('flap_force_control', 'recorder', domain_id,
                                  ['--ros-args', *args], stderr=subprocess.PIPE)
         out, err = proc.communicate(timeout=60)

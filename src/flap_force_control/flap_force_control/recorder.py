@@ -42,6 +42,7 @@ from typing import Dict, List, Optional
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -50,6 +51,25 @@ from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from flap_force_control.bagio import CONTRACT_TYPES, BagError, BagWriter, make_typestore
+from flap_force_sim import ros_common as rc
+
+#: Scalar parameters (all read-only: they fix the bag at start-up).
+SPECS = [
+    rc.ParamSpec('output', '', "Bag directory; '' = rosbag2_YYYY_MM_DD-HH_MM_SS (UTC) in the "
+                 'working directory.', read_only=True),
+    rc.ParamSpec('storage', 'mcap', 'Storage plugin.', choices=('mcap', 'sqlite3'), read_only=True),
+    rc.ParamSpec('max_bag_size', 0, 'Split when a file holds this many bytes; 0 = no split.', 'B',
+                 0, 2 ** 62, read_only=True),
+    rc.ParamSpec('max_bag_duration', 0.0, 'Split when a file spans this long; 0 = no split.', 's',
+                 0.0, 1e9, read_only=True),
+    rc.ParamSpec('flush_period', 1.0, 'How often written data is made durable; 0 = only at '
+                 'split and close.', 's', 0.0, 3600.0, read_only=True),
+    rc.ParamSpec('max_queue', 200000, 'Pending messages before new ones are dropped (and '
+                 'counted).', '-', 1, 10 ** 8, read_only=True),
+    rc.ParamSpec('qos_depth', 1000, 'Subscription history depth.', '-', 1, 10 ** 6, read_only=True),
+    rc.ParamSpec('diagnostics_period', 1.0, 'Status period on /diagnostics.', 's', 0.01, 3600.0,
+                 read_only=True),
+]
 
 DEFAULT_TOPICS = ['force', 'chamber_pressure', 'cylinder_state', 'valve_command',
                   'force_setpoint', 'controller_state', 'metrics', '/diagnostics',
@@ -97,37 +117,31 @@ class Recorder(Node):
 
     Raises
     ------
+    ValueError
+        A parameter out of range or not one of its choices (message names it).
     BagError
-        Bad storage or split parameters, output exists, message types unknown.
+        The output exists already, or the message definitions are not found.
     """
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
 
-        def declare(name, default, desc, ptype=None):
-            d = ParameterDescriptor(description=desc, read_only=True)
-            if ptype is not None:
-                d.type = ptype
-            return self.declare_parameter(name, default, d).value
+        def declare_list(name, default, desc):
+            d = ParameterDescriptor(description=desc, read_only=True,
+                                    type=ParameterType.PARAMETER_STRING_ARRAY)
+            return list(self.declare_parameter(name, default, d).value)
 
-        topics = declare('topics', DEFAULT_TOPICS, 'topics to record (relative names)',
-                         ParameterType.PARAMETER_STRING_ARRAY)
-        latched = declare('latched_topics', ['force_setpoint'],
-                          'topics subscribed reliable + transient local',
-                          ParameterType.PARAMETER_STRING_ARRAY)
-        output = declare('output', '', "bag directory; '' = rosbag2_<UTC date-time> in the cwd")
-        storage = declare('storage', 'mcap', "storage plugin: 'mcap' or 'sqlite3'")
-        max_size = declare('max_bag_size', 0, 'split when a file holds this many bytes [B]; 0 off')
-        max_dur = declare('max_bag_duration', 0.0, 'split after this long [s]; 0 off')
-        flush = declare('flush_period', 1.0, 'period of making written data durable [s]')
-        self._max_queue = int(declare('max_queue', 200000,
-                                      'pending messages before new ones are dropped [-]'))
-        depth = int(declare('qos_depth', 1000, 'subscription history depth [-]'))
-        diag_period = float(declare('diagnostics_period', 1.0, '/diagnostics period [s]'))
+        topics = declare_list('topics', DEFAULT_TOPICS,
+                              'Topics to record; relative names resolve in the node namespace.')
+        latched = declare_list('latched_topics', ['force_setpoint'],
+                               'Topics subscribed reliable + transient local.')
+        v = rc.declare(self, SPECS)
+        output, storage = v['output'], v['storage']
+        max_size, max_dur, flush = v['max_bag_size'], v['max_bag_duration'], v['flush_period']
+        self._max_queue = int(v['max_queue'])
+        depth = int(v['qos_depth'])
+        diag_period = float(v['diagnostics_period'])
 
-        if self._max_queue < 1 or depth < 1 or not diag_period > 0.0:
-            raise BagError(f'max_queue and qos_depth must be >= 1 and diagnostics_period > 0 '
-                           f'(got {self._max_queue}, {depth}, {diag_period})')
         if not output:
             output = time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S', time.gmtime())
         self.bag_path = output
@@ -342,7 +356,7 @@ def main(args=None) -> int:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except BagError as err:
+    except (BagError, ValueError, InvalidParameterValueException) as err:   # refused parameters
         print(f'recorder: {" ".join(str(err).split())}', file=sys.stderr, flush=True)
         status = 2
     finally:
