@@ -353,9 +353,11 @@ class ControllerNode(Node):
         fault_changed = sup.fault != self.last_fault
         if sup.engaged:
             if self.last_mode not in ('approach', 'ramp', 'track'):
+                # Engaging from the safe state: start the law afresh (no transfer from the exhaust
+                # voltage, which would hold the valve open to exhaust while the blend decays); the
+                # supervisor's approach and ramp keep the start soft.
                 self.law.reset()
                 self.rate_filter.reset()
-                self.law.transfer(self.values['safe_voltage'])
             rate = self.rate_filter.update(force, dt)
             out = self.law.update(force, rate, sup.reference, sup.reference_rate,
                                   sup.reference_accel, dt)
