@@ -1,0 +1,108 @@
+"""Measure the achieved publish rate of the installed ``plant_sim`` node (prints figures, asserts nothing).
+
+Starts ``plant_sim`` as a subprocess on a private ROS domain, optionally feeds it valve commands at a
+given rate from this process (as a controller would), listens to ``force`` and ``/diagnostics`` for a
+while and prints: the rate of ``force`` messages received here, the inter-arrival jitter, and the node's
+own timing figures from ``/diagnostics`` (publish rate, late ticks, overruns, mean and max tick work).
+
+Usage (after ``source ros2_ws/env.sh``)::
+
+    python benchmarks/plant_sim_rate.py [--rate 1000] [--seconds 10] [--command-rate 1000] [--load N]
+
+``--load N`` starts N busy-looping background processes to mimic the other nodes of the suite.
+"""
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
+import ros_helpers  # noqa: E402
+
+
+def _burn(stop_at):
+    x = 0
+    while time.time() < stop_at:
+        x += 1
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--rate', type=float, default=1000.0, help='sensor_rate of the node [Hz]')
+    ap.add_argument('--seconds', type=float, default=10.0, help='measurement time [s]')
+    ap.add_argument('--command-rate', type=float, default=1000.0,
+                    help='rate of valve commands sent to the node [Hz], 0 for none')
+    ap.add_argument('--load', type=int, default=0, help='busy background processes')
+    ap.add_argument('--domain', type=int, default=91, help='ROS domain id')
+    a = ap.parse_args()
+
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['ROS_DOMAIN_ID'] = str(a.domain)
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from flap_force_msgs.msg import ValveCommand
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+
+    from flap_force_sim import ros_common as rc
+
+    burners = [mp.Process(target=_burn, args=(time.time() + a.seconds + 8,)) for _ in range(a.load)]
+    for b in burners:
+        b.start()
+    proc = ros_helpers.start('flap_force_sim', 'plant_sim', a.domain,
+                             ['--ros-args', '-p', f'sensor_rate:={a.rate}', '-p', 'command_timeout:=1.0'])
+    ctx = ros_helpers.make_context(a.domain)
+    node = rclpy.create_node('plant_sim_rate_probe', context=ctx)
+    arrivals, diags = [], []
+    node.create_subscription(WrenchStamped, 'force', lambda m: arrivals.append(time.monotonic()),
+                             rc.SENSOR_QOS)
+    node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, rc.DIAGNOSTICS_QOS)
+    pub = node.create_publisher(ValveCommand, 'valve_command', rc.SENSOR_QOS)
+
+    def send():
+        m = ValveCommand()
+        m.header.stamp = node.get_clock().now().to_msg()
+        m.voltage = 6.0
+        pub.publish(m)
+    if a.command_rate > 0:
+        node.create_timer(1.0 / a.command_rate, send)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ros_helpers.spin_until(ex, lambda: len(arrivals) > 50, 20.0)
+    arrivals.clear()
+    diags.clear()
+    ros_helpers.spin_until(ex, lambda: False, a.seconds)
+    out = ros_helpers.stop(proc)
+    ex.shutdown()
+    node.destroy_node()
+    ctx.try_shutdown()
+    for b in burners:
+        b.join()
+
+    t = np.array(arrivals)
+    print(f'sensor_rate {a.rate:.0f} Hz, commands {a.command_rate:.0f} Hz, background load {a.load}, '
+          f'{a.seconds:.0f} s, {os.cpu_count()} CPUs')
+    if t.size > 2:
+        d = np.diff(t)
+        print(f'force received: {t.size / (t[-1] - t[0]):.1f} Hz; inter-arrival mean {d.mean() * 1e3:.3f} ms, '
+              f'p99 {np.percentile(d, 99) * 1e3:.3f} ms, max {d.max() * 1e3:.3f} ms')
+    else:
+        print('force received: none')
+    timing = [s for arr in diags for s in arr.status if s.name.endswith('timing')]
+    if timing:
+        v = {kv.key: kv.value for kv in timing[-1].values}
+        print('node timing (last /diagnostics):', ', '.join(
+            f'{k} {v[k]}' for k in ('publish_rate', 'ticks', 'late_ticks', 'overruns', 'dropped_time',
+                                    'real_time_factor', 'tick_work_mean_us', 'tick_work_max_us')))
+    if proc.returncode != 0:
+        print(f'plant_sim exited with {proc.returncode}:\n{out}')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,636 @@
+"""``plant_sim`` node: the pneumatic polishing-force plant run against the wall clock.
+
+A thin ROS 2 layer over the ROS-free core :class:`flap_force_sim.plant.PneumaticPlant`. A timer at the
+sensor rate advances the plant by the wall time elapsed since the previous tick (RK4 sub-steps of at
+most ``dt_sim`` inside the core), holding the last valve command (zero-order hold), and publishes what
+the cell's sensors would report:
+
+* ``force`` (``geometry_msgs/WrenchStamped``): the force-sensor sample in ``wrench.force.z`` [N];
+* ``chamber_pressure`` (``sensor_msgs/FluidPressure``): chamber pressure, absolute [Pa], with the
+  variance of the simulated pressure noise [Pa^2];
+* ``cylinder_state`` (``sensor_msgs/JointState``): one prismatic joint ``spindle_slide``, position [m]
+  and velocity [m/s];
+* ``/diagnostics`` about once per ``diagnostics_period`` and at once on a valve fault.
+
+Wall-clock stepping with bounded catch-up: a tick integrates ``dt = min(t_wall - t_prev, max_catchup)``.
+A tick later than twice the period counts as *late*; a gap longer than ``max_catchup`` is an *overrun*:
+the excess wall time is dropped (the plant falls behind the wall clock rather than integrating one huge
+step) and added to ``dropped_time``. Both counts are on ``/diagnostics``.
+
+Valve command: ``valve_command`` (``flap_force_msgs/ValveCommand``) sets the held voltage [V]. A command
+with ``safe_state`` set or a non-finite voltage applies the valve's safe state (``u_min`` = 0 V: chamber
+exhausted, no force). Watchdog: when no command has arrived for longer than ``command_timeout`` [s]
+(measured on the node's steady clock at reception), the valve goes to its safe state and ``/diagnostics``
+reports ERROR until the next command arrives; before the first command the valve is in its safe state too.
+
+The workpiece curvature at the contact comes from ``force_setpoint.curvature_radius`` [mm] when
+``follow_setpoint_curvature`` is true, otherwise from the ``curvature_radius`` parameter [mm]. The A-axis
+tilt comes from the joint ``tilt_joint`` of ``joint_states`` [rad] plus ``tilt_joint_offset`` when
+``tilt_from_joint_states`` is true, otherwise from the ``tilt_angle`` parameter [deg].
+
+Service ``reset`` (``std_srvs/Trigger``): back to rest (valve exhausted, chamber at atmosphere, wheel
+``initial_gap`` [m] from the surface, wear and waviness phase zero), counters cleared.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from flap_force_msgs.msg import ForceSetpoint, ValveCommand
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure, JointState
+from std_srvs.srv import Trigger
+
+from . import ros_common as rc
+from .params import PlantParams
+from .plant import PneumaticPlant
+from .ros_common import ParamSpec
+
+__all__ = ['PlantSimNode', 'SPECS', 'PLANT_FIELDS', 'plant_params_from_values', 'specs_for', 'main']
+
+#: Name of the slide joint in ``cylinder_state``.
+SLIDE_JOINT = 'spindle_slide'
+
+_D = PlantParams()
+
+#: Parameters of the node. Physical ones map onto :class:`PlantParams` fields (see
+#: :data:`PLANT_FIELDS`); their defaults are replaced by the values of ``params_file`` when one is given.
+SPECS = [
+    ParamSpec('params_file', '', 'Optional YAML file of the core\'s PlantParams (SI units, flat mapping, '
+              'optional top-level key "plant"); the parameters below given explicitly override it, the '
+              'others take its values. Empty: the core\'s defaults.', read_only=True),
+    ParamSpec('seed', 0, 'Seed of the sensor-noise generator.', '-', 0, 2**31 - 1, read_only=True),
+    ParamSpec('sensor_rate', 1000.0, 'Sensor sample and publish rate (the timer rate).', 'Hz',
+              100.0, 5000.0, read_only=True),
+    ParamSpec('dt_sim', 5e-5, 'Largest RK4 sub-step of the plant integration.', 's', 1e-6, 1e-3,
+              read_only=True),
+    ParamSpec('frame_id', 'tool_contact', 'header.frame_id of force, chamber_pressure and '
+              'cylinder_state.', read_only=True),
+    ParamSpec('command_timeout', 0.1, 'Valve watchdog: with no valve_command for longer than this the '
+              'valve goes to its safe state (0 V, exhaust).', 's', 0.001, 60.0),
+    ParamSpec('max_catchup', 0.05, 'Longest wall-time interval one timer tick integrates; a longer gap '
+              'is an overrun and its excess is dropped.', 's', 0.001, 1.0),
+    ParamSpec('diagnostics_period', 1.0, 'Period of the /diagnostics output.', 's', 0.05, 60.0),
+    ParamSpec('tilt_angle', math.degrees(_D.tilt_angle), 'A-axis angle between the cylinder\'s '
+              'extension direction and the downward vertical (90: horizontal, no gravity load; 0: '
+              'pointing down). Ignored while tilt_from_joint_states is true.', 'deg', -180.0, 180.0),
+    ParamSpec('supply_pressure', _D.p_supply, 'Supply pressure, absolute (must exceed the atmosphere '
+              'plus the supply ripple).', 'Pa', 0.0, 2.0e6, field='p_supply'),
+    ParamSpec('waviness_amplitude', _D.waviness_amplitude, 'Amplitude of the surface waviness along the '
+              'cylinder axis.', 'm', 0.0, 0.005),
+    ParamSpec('waviness_wavelength', _D.waviness_wavelength, 'Wavelength of the surface waviness along '
+              'the path.', 'm', 1e-5, 1.0),
+    ParamSpec('feed_speed', _D.feed_speed, 'Feed speed of the wheel along the path (sets the waviness '
+              'frequency feed/wavelength).', 'm/s', 0.0, 1.0),
+    ParamSpec('wear_rate', _D.wear_rate, 'Flap-wheel radius loss rate.', 'm/s', 0.0, 1e-3),
+    ParamSpec('sensor_noise', _D.sensor_noise_rms, 'White noise on the force samples, RMS.', 'N', 0.0,
+              100.0, field='sensor_noise_rms'),
+    ParamSpec('sensor_bias', _D.sensor_bias, 'Constant offset of the force sensor.', 'N', -1000.0,
+              1000.0),
+    ParamSpec('pressure_noise', _D.pressure_noise_rms, 'White noise on the chamber-pressure samples, '
+              'RMS (its square is the published variance).', 'Pa', 0.0, 1e5,
+              field='pressure_noise_rms'),
+    ParamSpec('curvature_radius', _D.curvature_radius, 'Signed workpiece curvature radius at the contact '
+              '(> 0 convex, < 0 concave, inf flat), used while follow_setpoint_curvature is false or '
+              'before the first setpoint.', 'mm', allow_inf=True),
+    ParamSpec('initial_gap', 0.0, 'Distance of the wheel from the surface at start-up and after reset '
+              '(0: touching with zero force).', 'm', 0.0, 0.05),
+    ParamSpec('follow_setpoint_curvature', True, 'Take the curvature radius at the contact from '
+              'force_setpoint.curvature_radius (stands in for the blade geometry).'),
+    ParamSpec('tilt_from_joint_states', False, 'Take the tilt from the A-axis joint of joint_states '
+              'instead of the tilt_angle parameter.'),
+    ParamSpec('tilt_joint', 'A', 'Name of the A-axis joint in joint_states (position in rad).'),
+    ParamSpec('tilt_joint_offset', 90.0, 'Tilt angle when the A joint reads 0: tilt = A + offset.',
+              'deg', -360.0, 360.0),
+]
+SPECS_BY_NAME = {s.name: s for s in SPECS}
+
+#: Node parameter -> (PlantParams field, factor from the parameter's unit to SI).
+PLANT_FIELDS = {
+    'sensor_rate': ('sensor_rate', 1.0),
+    'tilt_angle': ('tilt_angle', math.pi / 180.0),
+    'supply_pressure': ('p_supply', 1.0),
+    'waviness_amplitude': ('waviness_amplitude', 1.0),
+    'waviness_wavelength': ('waviness_wavelength', 1.0),
+    'feed_speed': ('feed_speed', 1.0),
+    'wear_rate': ('wear_rate', 1.0),
+    'sensor_noise': ('sensor_noise_rms', 1.0),
+    'sensor_bias': ('sensor_bias', 1.0),
+    'pressure_noise': ('pressure_noise_rms', 1.0),
+    'curvature_radius': ('curvature_radius', 1e-3),
+}
+#: Parameters the core can change on the running plant through a setter; the other physical ones
+#: (sensor noise and bias, pressure noise) are applied by rebuilding the core with the state kept.
+_SETTER_PARAMS = {'tilt_angle', 'supply_pressure', 'waviness_amplitude', 'waviness_wavelength',
+                  'feed_speed', 'wear_rate', 'curvature_radius'}
+_REBUILD_PARAMS = {'sensor_noise', 'sensor_bias', 'pressure_noise'}
+
+
+def plant_params_from_values(base: PlantParams, values) -> PlantParams:
+    """PlantParams with the node's physical parameters applied (unit conversion to SI).
+
+    Parameters
+    ----------
+    base : PlantParams
+        Parameters the node started from (core defaults or ``params_file``).
+    values : mapping
+        Node parameter name -> value in the node's units (deg, mm, Pa, m, m/s, N, Hz); names that are
+        not in :data:`PLANT_FIELDS` are ignored.
+
+    Returns
+    -------
+    PlantParams
+
+    Raises
+    ------
+    ValueError
+        With the core's reason (``PlantParams.validate``) when the combination is invalid.
+    """
+    changes = {}
+    for name, (field, factor) in PLANT_FIELDS.items():
+        if name in values:
+            changes[field] = float(values[name]) * factor
+    return base.replace(**changes)
+
+
+def specs_for(base: PlantParams) -> list:
+    """The node's parameter specs with the physical defaults taken from ``base`` (node units)."""
+    out = []
+    for spec in SPECS:
+        if spec.name in PLANT_FIELDS:
+            field, factor = PLANT_FIELDS[spec.name]
+            spec = dataclasses.replace(spec, default=float(getattr(base, field)) / factor)
+        out.append(spec)
+    return out
+
+
+def _read_params_file(node: Node) -> PlantParams:
+    spec = SPECS_BY_NAME['params_file']
+    path = node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+    if not path:
+        return PlantParams()
+    try:
+        return PlantParams.from_yaml(path)
+    except OSError as exc:
+        raise ValueError(f'params_file: cannot read {path!r}: {exc.strerror or exc}') from None
+    except ValueError as exc:
+        raise ValueError(f'params_file: {exc}') from None
+
+
+class PlantSimNode(Node):
+    """Simulated pneumatic polishing-force plant, stepped against the wall clock.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    ValueError
+        When the start-up parameters are invalid (range, or the core's cross-field reason).
+
+    Attributes
+    ----------
+    plant : PneumaticPlant
+        The running core (one plant).
+    params : PlantParams
+        The configuration the parameter server shows, in SI units.
+    stats : dict
+        Counters: ``ticks``, ``late_ticks``, ``overruns``, ``dropped_time`` [s], ``timeouts``,
+        ``bad_commands``, ``commands``.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('plant_sim', **kwargs)
+        base = _read_params_file(self)
+        self._base = base
+        self.specs = [s for s in specs_for(base) if s.name != 'params_file']
+        self.specs_by_name = {s.name: s for s in self.specs}
+        self.values = rc.declare(self, self.specs)
+        self.params = plant_params_from_values(base, self.values)
+        reason = self._check_node_values(self.values, self.params)
+        if reason:
+            raise ValueError(reason)
+        self._rebuilds = 0
+        self.plant = PneumaticPlant(self.params, seed=self.values['seed'],
+                                    dt_sim=self.values['dt_sim'])
+        self.plant.reset(gap=self.values['initial_gap'])
+        self.period = 1.0 / self.values['sensor_rate']
+        self.frame_id = self.values['frame_id']
+
+        # valve state
+        self.u_safe = self.params.u_min
+        self._u_cmd = self.u_safe
+        self._cmd_safe = True
+        self._cmd_fault = ''
+        self._last_cmd_wall = None
+        self.timeout_at = None         # steady-clock time the watchdog last tripped [s]
+        self.valve_state = 'waiting'   # waiting | active | commanded_safe | bad_command | timeout
+        # runtime inputs from topics
+        self._setpoint_curv = None     # [m] from force_setpoint
+        self._joint_tilt = None        # [rad] from joint_states, offset applied
+        self._curv_m = self.params.curvature_radius
+        self._tilt_rad = self.params.tilt_angle
+        self._input_warning = ''
+        self._clear_stats()
+
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+
+        qos = rc.SENSOR_QOS
+        self.pub_force = self.create_publisher(WrenchStamped, 'force', qos)
+        self.pub_pressure = self.create_publisher(FluidPressure, 'chamber_pressure', qos)
+        self.pub_cyl = self.create_publisher(JointState, 'cylinder_state', qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
+        self.create_subscription(ValveCommand, 'valve_command', self._on_command, qos)
+        self.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint, rc.SETPOINT_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
+        self.create_service(Trigger, 'reset', self._on_reset)
+
+        self._msg_force = WrenchStamped()
+        self._msg_force.header.frame_id = self.frame_id
+        self._msg_p = FluidPressure()
+        self._msg_p.header.frame_id = self.frame_id
+        self._msg_cyl = JointState()
+        self._msg_cyl.header.frame_id = self.frame_id
+        self._msg_cyl.name = [SLIDE_JOINT]
+
+        self._last_wall = time.monotonic()
+        self._wall0 = self._last_wall
+        self._plant_t0 = self.plant.time
+        self.timer = self.create_timer(self.period, self._tick)
+        self.diag_timer = self.create_timer(self.values['diagnostics_period'], self.publish_diagnostics)
+
+    # ------------------------------------------------------------------------------ parameters
+    @staticmethod
+    def _check_node_values(values, params: PlantParams) -> str | None:
+        """Cross-field rules of the node's own parameters (the core checks the physical ones)."""
+        period = 1.0 / values['sensor_rate']
+        if values['max_catchup'] < period:
+            return (f"max_catchup ({values['max_catchup']} s) must be at least one sensor period "
+                    f"({period:.6g} s)")
+        if values['command_timeout'] < period:
+            return (f"command_timeout ({values['command_timeout']} s) must be at least one sensor "
+                    f"period ({period:.6g} s)")
+        if values['initial_gap'] > params.surface_position:
+            return (f"initial_gap ({values['initial_gap']} m) would put the slide behind its retracted "
+                    f"end: surface_position is {params.surface_position} m")
+        return None
+
+    def _on_set(self, params):
+        changed, reason = rc.changed_values(self.specs_by_name, params)
+        if reason:
+            return rc.result(reason)
+        candidate = {**self.values, **changed}
+        try:
+            plant_params = plant_params_from_values(self._base, candidate)
+        except ValueError as exc:
+            return rc.result(str(exc))
+        return rc.result(self._check_node_values(candidate, plant_params))
+
+    def _post_set(self, params):
+        changed, _ = rc.changed_values(self.specs_by_name, params)
+        changed = {k: v for k, v in changed.items() if v != self.values.get(k)}
+        if not changed:
+            return
+        self.values.update(changed)
+        self.params = plant_params_from_values(self._base, self.values)
+        if _REBUILD_PARAMS & changed.keys():
+            self._rebuild_plant()
+        p = self.params
+        if changed.keys() & {'waviness_amplitude', 'waviness_wavelength', 'feed_speed'}:
+            self.plant.set_waviness(p.waviness_amplitude, p.waviness_wavelength, p.feed_speed)
+        if 'wear_rate' in changed:
+            self.plant.set_wear(rate=p.wear_rate)
+        if 'supply_pressure' in changed:
+            self.plant.set_supply_pressure(p.p_supply)
+        if changed.keys() & {'tilt_angle', 'tilt_from_joint_states', 'tilt_joint', 'tilt_joint_offset'}:
+            if 'tilt_joint' in changed or 'tilt_joint_offset' in changed:
+                self._joint_tilt = None  # wait for the next joint_states with the new meaning
+            self._apply_tilt()
+        if changed.keys() & {'curvature_radius', 'follow_setpoint_curvature'}:
+            self._apply_curvature()
+        if 'diagnostics_period' in changed:
+            self.destroy_timer(self.diag_timer)
+            self.diag_timer = self.create_timer(self.values['diagnostics_period'],
+                                                self.publish_diagnostics)
+
+    def _rebuild_plant(self):
+        """Rebuild the core with new sensor parameters, keeping state, time and runtime settings.
+
+        The core has no setters for the sensor noise and bias, so a new :class:`PneumaticPlant` takes
+        over the old one's state. Kept: state, time, tilt, supply, curvature, wear. Not kept: the phase
+        of a running surface waviness (restarts at 0) and the noise sequence (reseeded with
+        ``[seed, n_rebuilds]``).
+        """
+        old = self.plant
+        self._rebuilds += 1
+        new = PneumaticPlant(self.params, seed=[self.values['seed'], self._rebuilds],
+                             dt_sim=self.values['dt_sim'])
+        new.reset(t0=old.time)
+        new.state = old.state
+        new.set_tilt_angle(old.tilt_angle)
+        new.set_curvature_radius(old.curvature_radius)
+        new.set_wear(rate=self.params.wear_rate, wear=old.wear)
+        self.plant = new
+
+    def _apply_tilt(self):
+        if self.values['tilt_from_joint_states'] and self._joint_tilt is not None:
+            tilt = self._joint_tilt
+        else:
+            tilt = self.params.tilt_angle
+        if tilt != self._tilt_rad:
+            self.plant.set_tilt_angle(tilt)
+            self._tilt_rad = tilt
+
+    def _apply_curvature(self):
+        if self.values['follow_setpoint_curvature'] and self._setpoint_curv is not None:
+            radius = self._setpoint_curv
+        else:
+            radius = self.params.curvature_radius
+        if radius != self._curv_m:
+            try:
+                self.plant.set_curvature_radius(radius)
+            except ValueError as exc:
+                self._input_warning = f'curvature radius {radius!r} m refused by the contact model: {exc}'
+                self.get_logger().warning(self._input_warning, throttle_duration_sec=5.0)
+                return
+            self._curv_m = radius
+
+    # ------------------------------------------------------------------------------ inputs
+    def _on_command(self, msg: ValveCommand):
+        self._last_cmd_wall = time.monotonic()
+        self.stats['commands'] += 1
+        u = msg.voltage
+        was = self.valve_state
+        if not math.isfinite(u):
+            self.stats['bad_commands'] += 1
+            self._u_cmd = self.u_safe
+            self.valve_state = 'bad_command'
+            self._cmd_fault = f'non-finite voltage {u!r}'
+        elif msg.safe_state:
+            self._u_cmd = self.u_safe
+            self.valve_state = 'commanded_safe'
+            self._cmd_fault = msg.fault
+        else:
+            self._u_cmd = u
+            self.valve_state = 'active'
+            self._cmd_fault = ''
+        if self.valve_state != was and self.valve_state == 'bad_command':
+            self.publish_diagnostics()
+
+    def _on_setpoint(self, msg: ForceSetpoint):
+        r_mm = msg.curvature_radius
+        if math.isnan(r_mm) or r_mm == 0.0:
+            self._input_warning = f'force_setpoint.curvature_radius {r_mm!r} mm ignored (use inf for flat)'
+            self.get_logger().warning(self._input_warning, throttle_duration_sec=5.0)
+            return
+        self._setpoint_curv = math.inf if math.isinf(r_mm) else r_mm * 1e-3
+        if self.values['follow_setpoint_curvature']:
+            self._apply_curvature()
+
+    def _on_joint_states(self, msg: JointState):
+        name = self.values['tilt_joint']
+        try:
+            i = list(msg.name).index(name)
+            a = float(msg.position[i])
+        except (ValueError, IndexError):
+            return
+        if not math.isfinite(a):
+            return
+        self._joint_tilt = a + math.radians(self.values['tilt_joint_offset'])
+        if self.values['tilt_from_joint_states']:
+            self._apply_tilt()
+
+    def _on_reset(self, request, response):
+        try:
+            self.plant.reset(gap=self.values['initial_gap'])
+        except ValueError as exc:
+            response.success = False
+            response.message = str(exc)
+            return response
+        self._clear_stats()
+        self._last_wall = time.monotonic()
+        self._wall0 = self._last_wall
+        self._plant_t0 = self.plant.time
+        response.success = True
+        response.message = (f'plant at rest, {self.values["initial_gap"]} m from the surface, '
+                            f'valve exhausted')
+        return response
+
+    # ------------------------------------------------------------------------------ stepping
+    def _clear_stats(self):
+        self.stats = {'ticks': 0, 'late_ticks': 0, 'overruns': 0, 'dropped_time': 0.0,
+                      'timeouts': 0, 'bad_commands': 0, 'commands': 0}
+        self._work_sum = 0.0
+        self._work_max = 0.0
+        self._work_n = 0
+        self._win_ticks = 0
+        self._win_wall = time.monotonic()
+        self.publish_rate = math.nan
+
+    def command_age(self, now: float | None = None) -> float:
+        """Seconds since the last valve_command arrived (inf before the first one) [s]."""
+        if self._last_cmd_wall is None:
+            return math.inf
+        return (time.monotonic() if now is None else now) - self._last_cmd_wall
+
+    def _tick(self):
+        now = time.monotonic()
+        dt = now - self._last_wall
+        self._last_wall = now
+        st = self.stats
+        st['ticks'] += 1
+        self._win_ticks += 1
+        if dt > 2.0 * self.period:
+            st['late_ticks'] += 1
+        if dt > self.values['max_catchup']:
+            st['overruns'] += 1
+            st['dropped_time'] += dt - self.values['max_catchup']
+            dt = self.values['max_catchup']
+        # watchdog
+        if (self._last_cmd_wall is not None and self.valve_state != 'timeout'
+                and now - self._last_cmd_wall > self.values['command_timeout']):
+            self.valve_state = 'timeout'
+            self._u_cmd = self.u_safe
+            self.timeout_at = now
+            st['timeouts'] += 1
+            self.get_logger().warning(
+                f'no valve_command for {now - self._last_cmd_wall:.3f} s > command_timeout '
+                f'{self.values["command_timeout"]} s: valve in safe state (0 V, exhaust)')
+            self.publish_diagnostics()
+        if dt > 0.0:
+            self.plant.step(self._u_cmd, dt)
+        try:
+            self._publish_measurement()
+        except Exception:  # noqa: BLE001 - a shutdown racing the tick invalidates the publishers
+            if self.context.ok():
+                raise
+            return
+        work = time.monotonic() - now
+        self._work_sum += work
+        self._work_n += 1
+        if work > self._work_max:
+            self._work_max = work
+
+    def _publish_measurement(self):
+        m = self.plant.measure()
+        stamp = self.get_clock().now().to_msg()
+        f = self._msg_force
+        f.header.stamp = stamp
+        f.wrench.force.z = float(m.force[0])
+        self.pub_force.publish(f)
+        p = self._msg_p
+        p.header.stamp = stamp
+        p.fluid_pressure = float(m.pressure[0])
+        p.variance = self.params.pressure_noise_rms ** 2
+        self.pub_pressure.publish(p)
+        c = self._msg_cyl
+        c.header.stamp = stamp
+        c.position = [float(m.position[0])]
+        c.velocity = [float(m.velocity[0])]
+        self.pub_cyl.publish(c)
+
+    # ------------------------------------------------------------------------------ diagnostics
+    def _valve_status(self):
+        age = self.command_age()
+        state = self.valve_state
+        u = self._u_cmd
+        if state == 'active':
+            level, msg = rc.OK, f'holding {u:.3f} V'
+        elif state == 'waiting':
+            level, msg = rc.WARN, 'no valve_command yet: valve in safe state (0 V, exhaust)'
+        elif state == 'commanded_safe':
+            fault = f' (fault: {self._cmd_fault})' if self._cmd_fault else ''
+            level, msg = rc.WARN, f'safe state commanded{fault}: valve exhausted'
+        elif state == 'bad_command':
+            level, msg = rc.ERROR, f'bad valve_command ({self._cmd_fault}): valve in safe state'
+        else:
+            level, msg = rc.ERROR, (f'command timeout: no valve_command for {age:.3f} s > '
+                                    f'{self.values["command_timeout"]} s, valve in safe state '
+                                    f'(0 V, exhaust)')
+        return rc.status(f'{self.get_name()}: valve', level, msg, hardware_id=self.get_namespace(),
+                         values={'state': state, 'voltage': u, 'command_age': age,
+                                 'command_timeout': self.values['command_timeout'],
+                                 'commands': self.stats['commands'],
+                                 'timeouts': self.stats['timeouts'],
+                                 'bad_commands': self.stats['bad_commands']})
+
+    def _timing_status(self):
+        st = self.stats
+        now = time.monotonic()
+        win = now - self._win_wall
+        if win > 0.0 and self._win_ticks:
+            self.publish_rate = self._win_ticks / win
+        self._win_ticks = 0
+        self._win_wall = now
+        wall = now - self._wall0
+        rtf = (self.plant.time - self._plant_t0) / wall if wall > 0 else math.nan
+        mean_work = self._work_sum / self._work_n if self._work_n else math.nan
+        rate = self.values['sensor_rate']
+        level, msg = rc.OK, f'{self.publish_rate:.0f} Hz of {rate:.0f} Hz'
+        if st['overruns']:
+            level = rc.WARN
+            msg += f'; {st["overruns"]} overruns, {st["dropped_time"]:.3f} s dropped'
+        elif math.isfinite(self.publish_rate) and self.publish_rate < 0.9 * rate:
+            level = rc.WARN
+            msg += ' (below 90 % of the sensor rate)'
+        return rc.status(f'{self.get_name()}: timing', level, msg, hardware_id=self.get_namespace(),
+                         values={'sensor_rate': rate, 'publish_rate': self.publish_rate,
+                                 'ticks': st['ticks'], 'late_ticks': st['late_ticks'],
+                                 'overruns': st['overruns'], 'dropped_time': st['dropped_time'],
+                                 'real_time_factor': rtf, 'tick_work_mean_us': mean_work * 1e6,
+                                 'tick_work_max_us': self._work_max * 1e6,
+                                 'dt_sim': self.values['dt_sim']})
+
+    def _contact_status(self):
+        d = float(self.plant.deformation[0])
+        force = float(self.plant.true_force[0])
+        state = 'contact' if d > 0.0 else 'clear'
+        msg = (f'in contact, {d * 1e6:.1f} um, {force:.2f} N' if d > 0.0
+               else f'clear of the surface by {-d * 1e3:.3f} mm')
+        level = rc.OK
+        if self._input_warning:
+            level, msg = rc.WARN, f'{msg}; {self._input_warning}'
+        return rc.status(f'{self.get_name()}: contact', level, msg, hardware_id=self.get_namespace(),
+                         values={'state': state, 'deformation': d, 'contact_force': force,
+                                 'curvature_radius_mm': self._curv_m * 1e3,
+                                 'tilt_angle_deg': math.degrees(self._tilt_rad),
+                                 'supply_pressure': float(self.params.p_supply),
+                                 'wear': float(self.plant.wear[0]),
+                                 'chamber_pressure': float(self.plant.pressure[0]),
+                                 'plant_time': self.plant.time})
+
+    def publish_diagnostics(self):
+        """Publish the valve, timing and contact statuses on ``/diagnostics`` now."""
+        arr = rc.diagnostic_array(
+            self, [self._valve_status(), self._timing_status(), self._contact_status()])
+        self._input_warning = ''
+        try:
+            self.pub_diag.publish(arr)
+        except Exception:  # noqa: BLE001 - a shutdown racing the timer invalidates the publisher
+            if self.context.ok():
+                raise
+
+
+class _EventsLoop:
+    """rclpy's EventsExecutor spun with ``spin_once`` in a loop.
+
+    ``EventsExecutor.spin()`` of rclpy 7.1 (Jazzy) does not return on SIGINT/SIGTERM (measured: the
+    process keeps running until SIGKILL); ``spin_once`` with a timeout returns to Python, which sees the
+    context shut down by rclpy's signal handler and raises ExternalShutdownException.
+    """
+
+    def __init__(self):
+        from rclpy.experimental import EventsExecutor
+        self._ex = EventsExecutor()
+
+    def add_node(self, node):
+        self._ex.add_node(node)
+
+    def spin(self):
+        from rclpy.executors import ExternalShutdownException
+        ctx = self._ex.context
+        while ctx.ok():
+            try:
+                self._ex.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 - only errors caused by a shutdown are swallowed
+                if ctx.ok():
+                    raise
+        raise ExternalShutdownException()
+
+
+def _executor_factory(kind: str):
+    if kind == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor
+    return _EventsLoop
+
+
+def main(args=None):
+    """Console entry point ``plant_sim [--executor events|single] [--ros-args ...]``.
+
+    ``--executor events`` (default) spins with rclpy's EventsExecutor, which costs about 40 % less CPU
+    per 1 kHz tick than the SingleThreadedExecutor (docs/plant_sim.md); ``single`` is the classic one.
+    """
+    import argparse
+
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if args is None else args
+    ap = argparse.ArgumentParser(prog='plant_sim', description='Simulated pneumatic force plant.')
+    ap.add_argument('--executor', choices=('events', 'single'), default='events',
+                    help='rclpy executor (default: events)')
+    opts = ap.parse_args(remove_ros_args(argv)[1:])
+    sys.exit(rc.run(lambda: PlantSimNode(), args=argv,
+                    executor_factory=_executor_factory(opts.executor)))
+
+
+if __name__ == '__main__':
+    main()
