@@ -205,7 +205,7 @@ def _ideal_plant_run(law, dt=1e-3, t_end=3.0):
     centres = [-1.0, -0.5, 0.0, 0.5, 1.0]
     r1, r2, c1 = 20.0, 5.0, 5.0
     cfg = dict(c1=c1, k=0.2, tau=2.0, switching="sat", phi=0.05, sat_scale=1.0, r1=r1, r2=r2, g_min=0.1,
-               separate_g=False, freeze_when_limited=False, law=law,
+               dead_zone=0.0, adapt_limit=math.inf, separate_g=False, freeze_when_limited=False, law=law,
                centres_1=centres, widths_1=[0.3], centres_2=centres, widths_2=[0.3])
     c = make_controller("afsmc", cfg, NominalModel(g_intake=1.0, g_exhaust=1.0), deadband=NO_VALVE)
     fz = c.fuzzy
@@ -248,7 +248,8 @@ def test_printed_sign_law_increases_lyapunov_function():
 
 
 def test_projection_holds_g_hat_at_floor():
-    cfg = AFSMCConfig(r1=0.0, r2=1.0e6, g_min=5.0e4, k=0.0, tau=20.0, freeze_when_limited=False)
+    cfg = AFSMCConfig(r1=0.0, r2=1.0e6, g_min=5.0e4, k=0.0, tau=20.0, freeze_when_limited=False,
+                      adapt_limit=math.inf, dead_zone=0.0)
     c = make_controller("afsmc", cfg, NOMINAL)
     # x above the reference: s > 0 and the effort is negative -> s*u < 0 lowers theta_g (exhaust)
     for _ in range(500):
@@ -297,7 +298,7 @@ def _pendulum(z, u):
 def _track_pendulum(law, t_end=15.0, dt=1e-3):
     c6 = [-math.pi / 6, -math.pi / 12, 0.0, math.pi / 12, math.pi / 6]
     cfg = dict(c1=15.0, k=0.5, tau=5.0, switching="sat", phi=0.02, force_scale=0.1, r1=50.0, r2=1.0,
-               g_min=0.1, law=law, separate_g=False, freeze_when_limited=False,
+               g_min=0.1, dead_zone=0.0, adapt_limit=math.inf, law=law, separate_g=False, freeze_when_limited=False,
                centres_1=c6, widths_1=[math.pi / 24], centres_2=c6, widths_2=[math.pi / 24])
     # nothing known but g > 0: f_nom = 0, g_nom = 1
     c = make_controller("afsmc", cfg, NominalModel(), deadband=NO_VALVE)

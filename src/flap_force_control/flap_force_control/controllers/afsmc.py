@@ -31,6 +31,10 @@ Robustness modifications (all optional, documented per field of :class:`AFSMCCon
   ``sum xi = 1`` this keeps ``g_hat >= g_min > 0`` (and, for convex bounds containing
   ``theta*``, it never increases ``V``); optional box ``|theta_f - theta_f0| <= theta_f_bound``;
 * dead zone: no adaptation while ``|s| <= dead_zone`` (noise would otherwise drive drift);
+* adaptation region: no adaptation while ``|s| > adapt_limit``, i.e. during the reaching
+  phase of a large step, where the robust part (``k``, ``tau``) acts alone and the huge
+  ``s`` would otherwise fling the parameters (Slotine and Li's "adaptive inside, robust
+  outside" modification);
 * sigma-modification: ``theta' += -sigma (theta - theta_0)``, a leak towards the initial
   (nominal) values;
 * ``freeze_when_limited``: no adaptation while the valve command is clipped (the plant
@@ -64,24 +68,25 @@ __all__ = ["AFSMCConfig", "AFSMCController"]
 class AFSMCConfig(ConfigMixin):
     """Gains, rule base and robustness options of the AFSMC (defaults: pneumatic force loop)."""
 
-    c1: float = 40.0  # sliding-surface slope c_1 [1/s]
-    k: float = 2.0e3  # switching gain k [N/s^2]
-    tau: float = 20.0  # exponential reaching-law rate tau [1/s]
+    c1: float = 80.0  # sliding-surface slope c_1 [1/s]
+    k: float = 5.0e3  # switching gain k [N/s^2]
+    tau: float = 200.0  # exponential reaching-law rate tau [1/s]
     switching: str = "sat"  # "sat" or "sgn"
     phi: float = 0.02  # boundary layer of sat relative to the scale S [-]
     sat_scale: float = 0.0  # S [N/s]; 0 means c1 * force_scale
-    force_scale: float = 60.0  # force range for the default S [N]
-    r1: float = 2.0e5  # adaptation gain of theta_f [1/s^2]
-    r2: float = 0.0  # adaptation gain of theta_g [1/(s^2 V^2)]
-    g_min: float = 1.0  # projection floor of every theta_g element [N/(s^2 V)]
-    dead_zone: float = 0.0  # no adaptation while |s| <= dead_zone [N/s]
+    force_scale: float = 200.0  # force range for the default S [N]
+    r1: float = 3.0e4  # adaptation gain of theta_f [1/s^2]
+    r2: float = 3.0e4  # adaptation gain of theta_g [1/(s^2 V^2)]
+    g_min: float = 1.0e4  # projection floor of every theta_g element [N/(s^2 V)]
+    dead_zone: float = 20.0  # no adaptation while |s| <= dead_zone [N/s]
+    adapt_limit: float = 300.0  # no adaptation while |s| > adapt_limit (reaching phase) [N/s]
     sigma: float = 0.0  # sigma-modification leak towards theta_0 [1/s]
     theta_f_bound: float = math.inf  # box |theta_f - theta_f0| <= bound [N/s^2]
     inputs: str = "state"  # fuzzy inputs: "state" (x, x') or "error" (e, e')
     centres_1: tuple = (0.0, 35.0, 70.0, 105.0, 140.0)  # centres of input 1 (x or e) [N]
     widths_1: tuple = (17.5,)  # Gaussian sigma of input 1, one or one per centre [N]
-    centres_2: tuple = (-2000.0, -1000.0, 0.0, 1000.0, 2000.0)  # centres of input 2 [N/s]
-    widths_2: tuple = (500.0,)  # Gaussian sigma of input 2 [N/s]
+    centres_2: tuple = (-6000.0, -3000.0, 0.0, 3000.0, 6000.0)  # centres of input 2 (x' or e') [N/s]
+    widths_2: tuple = (1500.0,)  # Gaussian sigma of input 2 [N/s]
     operating_point: float = 60.0  # x at which f_nom is evaluated for error inputs [N]
     separate_g: bool = True  # separate g rule bases for intake (u >= 0) and exhaust (u < 0)
     freeze_when_limited: bool = True  # stop adapting while the command is clipped
@@ -100,6 +105,7 @@ class AFSMCConfig(ConfigMixin):
             check_nonnegative("r2", self.r2),
             check_positive("g_min", self.g_min),
             check_nonnegative("dead_zone", self.dead_zone),
+            check_positive("adapt_limit", self.adapt_limit) if not self.adapt_limit == math.inf else None,
             check_nonnegative("sigma", self.sigma),
             check_finite("operating_point", self.operating_point),
             check_positive("transfer_time", self.transfer_time),
@@ -287,7 +293,7 @@ class AFSMCController(Controller):
         u = self._blend_scalar(num / g_hat, h)
         out, u_app = self._finish_scalar(u, e, de, s, f_hat, g_hat)
         # adaptation
-        if abs(s) > c.dead_zone and not (c.freeze_when_limited and not (self._u_lo <= u <= self._u_hi)):
+        if c.dead_zone < abs(s) <= c.adapt_limit and not (c.freeze_when_limited and not (self._u_lo <= u <= self._u_hi)):
             sh = s * h
             cg = self._rg * sh * u_app
             if not c.separate_g:
@@ -321,7 +327,8 @@ class AFSMCController(Controller):
         u = self._blend(num / g_hat, h)
         out, u_app = self._finish(u, e, de, s, f_hat, g_hat)
         # adaptation (forward Euler), with dead zone / freeze / NaN guard
-        gate = np.abs(s) > c.dead_zone  # False for NaN
+        a = np.abs(s)
+        gate = (a > c.dead_zone) & (a <= c.adapt_limit)  # False for NaN
         if c.freeze_when_limited:
             gate &= (u >= self._u_lo) & (u <= self._u_hi)
         if gate.any():

@@ -54,13 +54,13 @@ def switching_function(s: np.ndarray, mode: str, layer: float) -> np.ndarray:
 class SMCConfig(ConfigMixin):
     """Gains of the nominal-model sliding-mode controller."""
 
-    c1: float = 40.0  # sliding-surface slope c_1 [1/s]
-    k: float = 2.0e4  # switching gain k [N/s^2]
-    tau: float = 20.0  # exponential reaching-law rate tau [1/s]
+    c1: float = 80.0  # sliding-surface slope c_1 [1/s]
+    k: float = 1.0e4  # switching gain k [N/s^2]
+    tau: float = 200.0  # exponential reaching-law rate tau [1/s]
     switching: str = "sgn"  # "sgn" or "sat"
     phi: float = 0.02  # boundary layer of sat, relative to sat_scale [-] (the paper's 0.02)
     sat_scale: float = 0.0  # S, scale of s for sat [N/s]; 0 means c1 * force_scale
-    force_scale: float = 60.0  # F_scale, force range used for the default S [N]
+    force_scale: float = 200.0  # F_scale, full force range used for the default S [N]
     transfer_time: float = 0.05  # bumpless-transfer blend-out time [s]
 
     def validate(self) -> str | None:
