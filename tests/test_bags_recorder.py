@@ -168,13 +168,23 @@ def test_recorder_refuses_bad_storage(tmp_path, ros_context):
 
 
 def test_recorder_executable_refuses_bad_parameters(tmp_path, domain_id):
+    proc = ros_helpers.start('flap_force_control', 'recorder', domain_id,
+                             ['--ros-args', '-p', f'output:={tmp_path / "b"}', '-p', 'qos_depth:=0'],
+                             stderr=subprocess.PIPE)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and 'Parameter qos_depth out of range' in lines[0], err
+    assert not (tmp_path / 'b').exists()
+
+
+def test_recorder_refuses_existing_output(tmp_path, ros_context):
+    from rclpy.parameter import Parameter
+
+    from flap_force_control.bagio import BagError
+    from flap_force_control.recorder import Recorder
+
     (tmp_path / 'exists').mkdir()
-    for args, needle in ((['-p', f'output:={tmp_path / "exists"}'], 'exists already'),
-                         (['-p', f'output:={tmp_path / "b"}', '-p', 'qos_depth:=0'],
-                          'Parameter qos_depth out of range')):
-        proc = ros_helpers.start('flap_force_control', 'recorder', domain_id,
-                                 ['--ros-args', *args], stderr=subprocess.PIPE)
-        out, err = proc.communicate(timeout=60)
-        assert proc.returncode == 2, (out, err)
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and needle in lines[0], err
+    with pytest.raises(BagError, match='exists already, not overwriting'):
+        Recorder(context=ros_context,
+                 parameter_overrides=[Parameter('output', value=str(tmp_path / 'exists'))])
