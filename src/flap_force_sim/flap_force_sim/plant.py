@@ -310,8 +310,9 @@ def _rk4_vec(X, t, h, nsub, Scmd, c):
 def _make_scalar_kernel(q: dict):
     """Build the scalar RK4 integrator of one plant from its plain-float coefficients.
 
-    Returns ``integrate(x, t, h, nsub, Scmd) -> list`` on a list of 6 floats. The
-    equations are those of :func:`_deriv_vec`, written for Python floats.
+    Returns ``(integrate, contact)``: ``integrate(x, t, h, nsub, Scmd) -> list`` on a list
+    of 6 floats and ``contact(t, l, v) -> float``. The equations are those of
+    :func:`_deriv_vec`, written for Python floats.
     """
     itv = q["itv"]; dsq = q["dsq"]; xi1 = q["xi1"]; xi2 = q["xi2"]; rc = q["rc"]
     ik = q["ik"]; lam = q["lam_slope"]; rl = R_LAMINAR; npoly = q["npoly"]; nRT = q["nRT"]
@@ -405,7 +406,24 @@ def _make_scalar_kernel(q: dict):
             x5 += h6 * (a5 + 2.0 * (b5 + c5) + d5)
         return [x0, x1, x2, x3, x4, x5]
 
-    return integrate
+    def contact(t, l, v):
+        lc = lsurf
+        rate = 0.0
+        if wav:
+            ph = ww * t + wphi
+            lc += wA * sin(ph)
+            rate = wA * ww * cos(ph)
+        if wear:
+            lc += wc + wr * t
+            rate += wr
+        d = l - lc
+        if d <= 0.0:
+            return 0.0
+        sd = sqrt(d)
+        Fc = Cz * d * sd + cd * sqrt(sd) * (v - rate)
+        return Fc if Fc > 0.0 else 0.0
+
+    return integrate, contact
 
 
 class PneumaticPlant:
@@ -507,6 +525,7 @@ class PneumaticPlant:
                          + c.Frs0 + c.krs * c.L) * c.im
         self._lam_static = self._static_stiffness()
         self._sig_over_fc0 = float(c.s0[0] / c.Fc[0])
+        self._q1 = tuple(float(a[0]) for a in (c.u_min, c.u_max, c.u_dh, c.u_dl, c.k_in, c.k_ex))
         self._a_bound0 = float(self._a_bound[0])
 
     def _scalar(self):
@@ -521,6 +540,25 @@ class PneumaticPlant:
             raise ValueError("u_volts must be finite")
         return np.where(U > c.u_dh, c.k_in * (U - c.u_dh),
                         np.where(U < c.u_dl, c.k_ex * (U - c.u_dl), 0.0))
+
+    def _scmd1(self, u) -> float:
+        """Valve-area command of a single plant as a float (fast path of :meth:`_scmd`)."""
+        if isinstance(u, (float, int)):
+            U = float(u)
+        else:
+            a = np.asarray(u, dtype=float)
+            if a.size != 1 or a.ndim > 1:
+                raise ValueError(f"u_volts must be a scalar or have shape (1,), got {a.shape}")
+            U = float(a.reshape(-1)[0])
+        if not math.isfinite(U):
+            raise ValueError("u_volts must be finite")
+        q = self._q1
+        U = min(max(U, q[0]), q[1])
+        if U > q[2]:
+            return q[4] * (U - q[2])
+        if U < q[3]:
+            return q[5] * (U - q[3])
+        return 0.0
 
     def _static_stiffness(self) -> float:
         """Largest state-independent rate of the model over all plants [1/s] (RK4 step bound)."""
@@ -557,10 +595,12 @@ class PneumaticPlant:
         nsub = self._nsub(T, self._X[3])
         h = T / nsub
         if self.n == 1 and self.fast_path:
-            x = self._scalar()(self._X[:, 0].tolist(), t, h, nsub, float(Scmd[0]))
+            x = self._scalar()[0](self._X[:, 0].tolist(), t, h, nsub, Scmd)
             self._X[:, 0] = x
-        else:
-            self._X = _rk4_vec(self._X, t, h, nsub, Scmd, self._c)
+            if not all(map(math.isfinite, x)):
+                raise FloatingPointError(f"plant state became non-finite at t = {t + T!r} s")
+            return
+        self._X = _rk4_vec(self._X, t, h, nsub, Scmd, self._c)
         if not np.all(np.isfinite(self._X)):
             raise FloatingPointError(f"plant state became non-finite at t = {t + T!r} s")
 
@@ -672,7 +712,10 @@ class PneumaticPlant:
         dt = float(dt)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        Scmd = self._scmd(u_volts)
+        if self.n == 1 and self.fast_path:
+            Scmd = self._scmd1(u_volts)
+        else:
+            Scmd = self._scmd(u_volts)
         t = self._t
         t_end = t + dt
         tol = 1e-9 * dt
@@ -721,6 +764,8 @@ class PneumaticPlant:
     @property
     def true_force(self) -> np.ndarray:
         """Noise-free contact force of each plant now (damped, >= 0) [N], shape (n,)."""
+        if self.n == 1 and self.fast_path:
+            return np.array([self._scalar()[1](self._t, float(self._X[2, 0]), float(self._X[3, 0]))])
         F, _ = _contact_vec(self._t, self._X[2], self._X[3], self._c)
         return np.broadcast_to(F, (self.n,)).copy()
 
