@@ -138,6 +138,11 @@ def check_value(spec: ParamSpec, value) -> str | None:
         if spec.max is not None and value > spec.max:
             return f'{value} is above the maximum {spec.max}'
         return None
+    if isinstance(spec.default, (list, tuple)) and spec.default and \
+            all(isinstance(v, str) for v in spec.default):
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            return f'expected a list of strings, got {value!r}'
+        return None
     if isinstance(spec.default, (list, tuple)):
         if not isinstance(value, (list, tuple)) or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

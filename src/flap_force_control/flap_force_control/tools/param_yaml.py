@@ -18,6 +18,8 @@ def _fmt(v) -> str:
             return '.inf' if v > 0 else '-.inf'
         return repr(v)
     if isinstance(v, (list, tuple)):
+        if all(isinstance(x, str) for x in v) and v:
+            return '[' + ', '.join(_fmt(x) for x in v) + ']'
         return '[' + ', '.join(_fmt(float(x)) for x in v) + ']'
     return str(v)
 

@@ -1,0 +1,101 @@
+"""Parameter tables of every node, rendered from their declarations (units, ranges, defaults).
+
+The README carries one table per node between ``<!-- params:NODE -->`` and ``<!-- /params:NODE -->``
+markers; ``python -m flap_force_control.tools.param_docs --update README.md`` rewrites them, and a test
+fails when they have drifted from the code. The same declarations write each node's ``config/*.yaml``
+(``--write-config``), so the file, the README and the descriptors a user sees with
+``ros2 param describe`` all say the same thing.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+from pathlib import Path
+
+
+def node_specs() -> dict:
+    """``{node_name: (package, [ParamSpec, ...])}`` for every node of the suite."""
+    from flap_force_sim import plant_sim_node
+
+    from .. import controller_node, metrics_node, recorder, setpoint_node
+    return {
+        'plant_sim': ('flap_force_sim', plant_sim_node.SPECS),
+        'controller': ('flap_force_control', controller_node._specs()),
+        'setpoint_generator': ('flap_force_control', setpoint_node.SPECS),
+        'metrics': ('flap_force_control', metrics_node.SPECS),
+        'recorder': ('flap_force_control', recorder.SPECS),
+    }
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        if math.isinf(v):
+            return 'inf' if v > 0 else '-inf'
+        return f'{v:.6g}'
+    if isinstance(v, (list, tuple)):
+        return '[' + ', '.join(_value(x) for x in v) + ']'
+    if isinstance(v, str):
+        return f"'{v}'"
+    return str(v)
+
+
+def table(specs) -> str:
+    """Markdown table: name, default, unit, range or choices, runtime-changeable, description."""
+    rows = ['| parameter | default | unit | range | live | description |',
+            '| --- | --- | --- | --- | --- | --- |']
+    for s in specs:
+        if s.choices:
+            rng = ' / '.join(s.choices)
+        elif s.min is not None or s.max is not None:
+            lo = '' if s.min is None else _value(s.min)
+            hi = '' if s.max is None else _value(s.max)
+            rng = f'{lo} .. {hi}'
+        else:
+            rng = ''
+        desc = s.description.replace('|', '\\|')
+        rows.append(f'| `{s.name}` | {_value(s.default)} | {s.unit} | {rng} | '
+                    f'{"no" if s.read_only else "yes"} | {desc} |')
+    return '\n'.join(rows) + '\n'
+
+
+def update_text(text: str, tables: dict) -> str:
+    """Replace every marked block of ``text`` with the current table of its node."""
+    def repl(m):
+        name = m.group(1)
+        if name not in tables:
+            raise KeyError(f'README names an unknown node {name!r} in a params marker')
+        return f'<!-- params:{name} -->\n{tables[name]}<!-- /params:{name} -->'
+    return re.sub(r'<!-- params:(\w+) -->\n.*?<!-- /params:\1 -->', repl, text, flags=re.S)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('--update', metavar='README', help='rewrite the marked tables of this file')
+    p.add_argument('--write-config', metavar='SRC', help='rewrite config/<node>.yaml under this src/')
+    args = p.parse_args(argv)
+    specs = node_specs()
+    tables = {name: table(s) for name, (_, s) in specs.items()}
+    if args.update:
+        path = Path(args.update)
+        path.write_text(update_text(path.read_text(), tables))
+    if args.write_config:
+        from .param_yaml import render
+        for name, (pkg, s) in specs.items():
+            target = Path(args.write_config) / pkg / 'config' / f'{name}.yaml'
+            header = (f'Defaults of the {name} node ({pkg}/{name}), generated from its parameter\n'
+                      'declarations (python -m flap_force_control.tools.param_docs --write-config src):\n'
+                      'unit and range on each line.\n'
+                      f'ros2 run {pkg} {name} --ros-args --params-file {name}.yaml')
+            target.write_text(render(name, s, header))
+    if not (args.update or args.write_config):
+        for name, t in tables.items():
+            print(f'## {name}\n\n{t}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
