@@ -115,12 +115,25 @@ def test_bad_parameters_are_refused_with_reason(setup):
     assert ros_helpers.spin_until(ex, lambda: len(got['diag']) > n + 2, 5)
 
 
-def test_installed_executable_runs_and_stops_cleanly(domain_id):
+def test_installed_executable_runs_and_stops_cleanly(domain_id, ros_context):
     import signal
-    import time
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
     proc = ros_helpers.start('flap_force_control', 'metrics', domain_id)
-    time.sleep(2.0)
-    assert proc.poll() is None, proc.stdout.read()
+    node = Node('metrics_exe_probe', context=ros_context)
+    seen = []
+    node.create_subscription(DiagnosticArray, '/diagnostics', seen.append, 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    try:  # a sign of life (its first /diagnostics), not a fixed sleep: start-up is slow under load
+        alive = ros_helpers.spin_until(ex, lambda: seen or proc.poll() is not None, 30)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+    assert alive and proc.poll() is None, ros_helpers.stop(proc)
     out = ros_helpers.stop(proc, signal.SIGINT)
     assert proc.returncode == 0, out
     assert 'Traceback' not in out
