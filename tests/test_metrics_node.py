@@ -39,6 +39,16 @@ def setup(ros_context):
     peer.destroy_node()
 
 
+def _deliver(ex, pub, node, msg, expected_len):
+    """Publish until the node holds ``expected_len`` samples (best effort may drop one; the node
+    ignores a repeated stamp, so a resend cannot double-count)."""
+    for _ in range(10):
+        pub.publish(msg)
+        if ros_helpers.spin_until(ex, lambda: len(node.window) == expected_len, 0.5):
+            return True
+    return False
+
+
 def _state(t, r, y, u, u_raw, safe=False):
     from flap_force_msgs.msg import ControllerState
     m = ControllerState()
@@ -64,8 +74,7 @@ def test_metrics_match_core_and_warn(setup):
     u_raw[:40] = 11.0  # first 10 % limited
     u[:40] = 10.0
     for k in range(t.size):  # one at a time: best effort keeps only the last 5 samples
-        pub.publish(_state(t[k], r[k], y[k], u[k], u_raw[k]))
-        assert ros_helpers.spin_until(ex, lambda: len(node.window) == k + 1, 2), k
+        assert _deliver(ex, pub, node, _state(t[k], r[k], y[k], u[k], u_raw[k]), k + 1), k
     assert ros_helpers.spin_until(ex, lambda: node.last_result is not None
                                   and node.last_result.samples == t.size, 10)
     expected = tracking_metrics(t, r, y, u, u != u_raw)
@@ -88,8 +97,8 @@ def test_threshold_warns_and_safe_state_is_counted(setup):
     assert ros_helpers.spin_until(ex, lambda: pub.get_subscription_count() > 0, 5)
     node.set_parameters([Parameter('mean_abs_error_warn', value=0.1)])
     for k in range(200):
-        pub.publish(_state(50 + k * 1e-3, 60.0, 59.0, 5.0, 5.0, safe=100 <= k < 150))
-        assert ros_helpers.spin_until(ex, lambda: len(node.window) == k + 1, 2), k
+        assert _deliver(ex, pub, node, _state(50 + k * 1e-3, 60.0, 59.0, 5.0, 5.0,
+                                              safe=100 <= k < 150), k + 1), k
 
     def warned():
         return any(s.level == b'\x01' and 'mean |e| 1.00 N' in s.message

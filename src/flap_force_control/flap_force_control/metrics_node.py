@@ -115,8 +115,8 @@ class MetricsNode(Node):
         if safe and not self._in_safe_state:
             self.safe_state_events += 1
         self._in_safe_state = safe
-        if t < self._last_sample_t or not all(math.isfinite(v) for v in (t, r, y)):
-            return  # out-of-order or faulty sample: the controller's diagnostics report faults
+        if t <= self._last_sample_t or not all(math.isfinite(v) for v in (t, r, y)):
+            return  # repeated, out-of-order or faulty sample: the controller's diagnostics report faults
         self._last_sample_t = t
         self.window.add(t, r, y, u if math.isfinite(u) else None, limited)
 
@@ -139,7 +139,7 @@ class MetricsNode(Node):
         u, limited = self._command
         t = rc.stamp_to_sec(msg.header.stamp)
         y = msg.wrench.force.z
-        if t >= self._last_sample_t and math.isfinite(y):
+        if t > self._last_sample_t and math.isfinite(y):
             self._last_sample_t = t
             self.window.add(t, self._setpoint, y, u if math.isfinite(u) else None, limited)
 
