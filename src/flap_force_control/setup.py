@@ -28,6 +28,7 @@ setup(
             'analyze_bag = flap_force_control.analyze_bag:main',
             'cell_demo = flap_force_control.cell_demo:main',
             'controller = flap_force_control.controller_node:main',
+            'flap_param = flap_force_control.tools.param_cli:main',
             'metrics = flap_force_control.metrics_node:main',
             'setpoint_generator = flap_force_control.setpoint_node:main',
         ],
