@@ -12,7 +12,8 @@ Run from the repository root::
     PYTHONPATH=src/flap_force_sim python benchmarks/bench_plant.py [--quick]
 
 Wall times are the best of ``--repeat`` runs (default 3) to damp interference from other
-processes on the machine; every ratio in one printed table comes from the same run.
+processes on the machine; the last column gives the ratio on process CPU time, which a busy
+machine distorts less. Every ratio in one printed table comes from the same run.
 """
 
 from __future__ import annotations
@@ -70,11 +71,11 @@ def run_rk4(plist, T, dt_sim=5e-5, fast=True):
     plant.reset(force=F0)
     steps = int(round(T / DT))
     F = np.empty((steps, plant.n))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         plant.step(profile(k), DT)
         F[k] = plant.true_force
-    return time.perf_counter() - t0, F
+    return (time.perf_counter() - t0, time.process_time() - c0), F
 
 
 def run_ivp(plist, T, method="RK45", rtol=1e-6):
@@ -85,22 +86,24 @@ def run_ivp(plist, T, method="RK45", rtol=1e-6):
     atol = np.tile(ATOL, plant.n)
     steps = int(round(T / DT))
     F = np.empty((steps, plant.n))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         u = profile(k)
         sol = solve_ivp(lambda t, x: plant.rhs(t, x, u), (k * DT, (k + 1) * DT), y,
                         method=method, rtol=rtol, atol=atol)
         y = sol.y[:, -1]
         F[k] = plant.contact_force(y, (k + 1) * DT)
-    return time.perf_counter() - t0, F
+    return (time.perf_counter() - t0, time.process_time() - c0), F
 
 
 def best(fn, repeat):
-    walls, out = [], None
+    """Best (wall, cpu) seconds of ``repeat`` runs, and the last run's forces."""
+    walls, cpus, out = [], [], None
     for _ in range(repeat):
-        w, out = fn()
+        (w, c), out = fn()
         walls.append(w)
-    return min(walls), out
+        cpus.append(c)
+    return min(walls), min(cpus), out
 
 
 def main(argv=None):
@@ -108,6 +111,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test)")
     ap.add_argument("--repeat", type=int, default=3, help="best-of count for wall times")
     args = ap.parse_args(argv)
+    load0 = os.getloadavg()[0]
     q = 0.2 if args.quick else 1.0
     rep = 1 if args.quick else args.repeat
 
@@ -120,52 +124,59 @@ def main(argv=None):
         _, F = run_rk4(sub, T, dt_sim=DT_REF, fast=(len(sub) == 1))
         return F
 
+    T1, T100, T1000 = 1.0 * q, 0.25 * q, 0.1 * q   # same span for every integrator of a size
     cases = [
         # (label, n, T, runner)
-        ("RK4 scalar path, dt_sim 50 us", 1, 2.0 * q, lambda T: run_rk4(plants[1], T)),
-        ("RK4 scalar path, dt_sim 25 us", 1, 1.0 * q, lambda T: run_rk4(plants[1], T, 2.5e-5)),
-        ("RK4 vector path, dt_sim 50 us", 1, 0.5 * q, lambda T: run_rk4(plants[1], T, fast=False)),
-        ("solve_ivp RK45 rtol 1e-6 per period", 1, 0.25 * q, lambda T: run_ivp(plants[1], T)),
-        ("solve_ivp LSODA rtol 1e-6 per period", 1, 0.25 * q,
+        ("RK4 scalar path, dt_sim 50 us (default)", 1, T1, lambda T: run_rk4(plants[1], T)),
+        ("RK4 scalar path, dt_sim 500 us", 1, T1, lambda T: run_rk4(plants[1], T, 5e-4)),
+        ("RK4 vector path, dt_sim 50 us", 1, T1, lambda T: run_rk4(plants[1], T, fast=False)),
+        ("solve_ivp RK45 rtol 1e-6 per period", 1, T1, lambda T: run_ivp(plants[1], T)),
+        ("solve_ivp LSODA rtol 1e-6 per period", 1, T1,
          lambda T: run_ivp(plants[1], T, "LSODA")),
-        ("RK4 batch, dt_sim 50 us", 100, 0.3 * q, lambda T: run_rk4(plants[100], T)),
-        ("solve_ivp RK45 rtol 1e-6 per period", 100, 0.05 * q,
-         lambda T: run_ivp(plants[100], T)),
-        ("RK4 batch, dt_sim 50 us", 1000, 0.1 * q, lambda T: run_rk4(plants[1000], T)),
-        ("solve_ivp RK45 rtol 1e-6 per period", 1000, 0.02 * q,
+        ("RK4 batch, dt_sim 50 us (default)", 100, T100, lambda T: run_rk4(plants[100], T)),
+        ("RK4 batch, dt_sim 500 us", 100, T100, lambda T: run_rk4(plants[100], T, 5e-4)),
+        ("solve_ivp RK45 rtol 1e-6 per period", 100, T100, lambda T: run_ivp(plants[100], T)),
+        ("RK4 batch, dt_sim 50 us (default)", 1000, T1000, lambda T: run_rk4(plants[1000], T)),
+        ("RK4 batch, dt_sim 500 us", 1000, T1000, lambda T: run_rk4(plants[1000], T, 5e-4)),
+        ("solve_ivp RK45 rtol 1e-6 per period", 1000, T1000,
          lambda T: run_ivp(plants[1000], T)),
     ]
     refs = {}
     for label, n, T, fn in cases:
-        wall, F = best(lambda: fn(T), rep)
+        wall, cpu, F = best(lambda: fn(T), rep)
         key = (n, round(T, 9))
         if key not in refs:
             refs[key] = ref_forces(n, T)
         R = refs[key]
         m = R.shape[1]
         err = float(np.max(np.abs(F[:, :m] - R)))
-        rows.append((label, n, T, wall, T / wall, n * T / wall, err))
+        rows.append((label, n, T, wall, T / wall, n * T / wall, err, T / cpu))
 
     print(f"# bench_plant.py  {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print(f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-          f"numpy {np.__version__}; load average {os.getloadavg()[0]:.2f}")
+          f"numpy {np.__version__}; 1-min load average {load0:.2f} at start, "
+          f"{os.getloadavg()[0]:.2f} at end")
     print(f"# command profile 5 + 1.2 sin(2 pi 4 t) + 0.3 sin(2 pi 37 t) V at 1 kHz (ZOH), "
           f"start at {F0:.0f} N; Monte Carlo spread of mass, supply, friction, volume, leak,")
     print(f"# valve lag, dead band, contact modulus; force error vs RK4 at {DT_REF * 1e6:.0f} us "
           f"on up to {n_ref} plants of each batch; wall = best of {rep}")
     hdr = ("integrator", "plants", "sim s", "wall s", "x real time", "plant-s / wall s",
-           "max |dF| [N]")
+           "max |dF| [N]", "x real time (CPU s)")
     print("| " + " | ".join(hdr) + " |")
     print("| " + " | ".join(["---"] * len(hdr)) + " |")
-    for label, n, T, wall, rt, ps, err in rows:
-        print(f"| {label} | {n} | {T:.3g} | {wall:.3f} | {rt:.3g} | {ps:.3g} | {err:.2e} |")
-    single = rows[0]
-    batch = max(r[5] for r in rows if r[0].startswith("RK4 batch"))
-    print(f"# goals: one plant >= 1000x real time: {single[4]:.3g}x "
-          f"({'met' if single[4] >= 1000 else f'missed by {1000 / single[4]:.0f}x'}); "
-          f"batched >= 1e4 plant-s/s: {batch:.3g} "
-          f"({'met' if batch >= 1e4 else f'missed by {1e4 / batch:.0f}x'}); "
-          f"RK4 error {max(r[6] for r in rows if r[0].startswith('RK4')):.2e} N (goal 0.01 N)")
+    for label, n, T, wall, rt, ps, err, rtc in rows:
+        print(f"| {label} | {n} | {T:.3g} | {wall:.3f} | {rt:.3g} | {ps:.3g} | {err:.2e} "
+              f"| {rtc:.3g} |")
+    for tag in ("50 us", "500 us"):
+        rk = [r for r in rows if r[0].startswith("RK4") and tag in r[0] and "vector" not in r[0]]
+        single = next(r[4] for r in rk if r[1] == 1)
+        batch = max(r[5] for r in rk if r[1] > 1)
+        err = max(r[6] for r in rk)
+        print(f"# goals at dt_sim {tag}: one plant >= 1000x real time: {single:.3g}x "
+              f"({'met' if single >= 1000 else f'missed by {1000 / single:.0f}x'}); "
+              f"batched >= 1e4 plant-s/s: {batch:.3g} "
+              f"({'met' if batch >= 1e4 else f'missed by {1e4 / batch:.0f}x'}); "
+              f"max force error {err:.2e} N ({'met' if err <= 0.01 else 'missed'}, goal 0.01 N)")
 
 
 if __name__ == "__main__":
