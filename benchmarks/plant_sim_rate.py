@@ -9,13 +9,16 @@ Usage (after ``source ros2_ws/env.sh``)::
 
     python benchmarks/plant_sim_rate.py [--rate 1000] [--seconds 10] [--command-rate 1000] [--load N]
 
-``--load N`` starts N busy-looping background processes to mimic the other nodes of the suite.
+``--load N`` starts N busy-looping background processes; ``--with controller setpoint_generator metrics
+recorder`` starts those installed nodes of the suite alongside (the recorder writes into a temporary
+directory; use ``--command-rate 0`` so that the controller alone drives the valve).
 """
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -40,6 +43,11 @@ def main():
                     help='rate of valve commands sent to the node [Hz], 0 for none')
     ap.add_argument('--load', type=int, default=0, help='busy background processes')
     ap.add_argument('--domain', type=int, default=91, help='ROS domain id')
+    ap.add_argument('--executor', choices=('events', 'single'), default='events',
+                    help='executor of the plant_sim process')
+    ap.add_argument('--with', dest='others', nargs='*', default=[],
+                    choices=('controller', 'setpoint_generator', 'metrics', 'recorder'),
+                    help='other nodes of the suite to run alongside')
     a = ap.parse_args()
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -55,14 +63,27 @@ def main():
     burners = [mp.Process(target=_burn, args=(time.time() + a.seconds + 8,)) for _ in range(a.load)]
     for b in burners:
         b.start()
+    import tempfile
+    tmp = tempfile.TemporaryDirectory()
+    others = []
+    for name in a.others:
+        extra = ['--ros-args', '-p', f'output:={tmp.name}/bag'] if name == 'recorder' else []
+        others.append(ros_helpers.start('flap_force_control', name, a.domain, extra,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     proc = ros_helpers.start('flap_force_sim', 'plant_sim', a.domain,
-                             ['--ros-args', '-p', f'sensor_rate:={a.rate}', '-p', 'command_timeout:=1.0'])
+                             ['--executor', a.executor, '--ros-args', '-p', f'sensor_rate:={a.rate}', '-p', 'command_timeout:=1.0'])
     ctx = ros_helpers.make_context(a.domain)
     node = rclpy.create_node('plant_sim_rate_probe', context=ctx)
-    arrivals, diags = [], []
+    arrivals, diags, timing = [], [], []
     node.create_subscription(WrenchStamped, 'force', lambda m: arrivals.append(time.monotonic()),
                              rc.SENSOR_QOS)
-    node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, rc.DIAGNOSTICS_QOS)
+    def on_diag(arr):
+        diags.append(arr)
+        for st in arr.status:
+            if st.name == 'plant_sim: timing':
+                v = {kv.key: kv.value for kv in st.values}
+                timing.append((time.monotonic(), int(v['ticks']), v))
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, rc.DIAGNOSTICS_QOS)
     pub = node.create_publisher(ValveCommand, 'valve_command', rc.SENSOR_QOS)
 
     def send():
@@ -77,8 +98,12 @@ def main():
     ros_helpers.spin_until(ex, lambda: len(arrivals) > 50, 20.0)
     arrivals.clear()
     diags.clear()
+    timing.clear()
     ros_helpers.spin_until(ex, lambda: False, a.seconds)
     out = ros_helpers.stop(proc)
+    for p in others:
+        ros_helpers.stop(p)
+    tmp.cleanup()
     ex.shutdown()
     node.destroy_node()
     ctx.try_shutdown()
@@ -86,17 +111,20 @@ def main():
         b.join()
 
     t = np.array(arrivals)
-    print(f'sensor_rate {a.rate:.0f} Hz, commands {a.command_rate:.0f} Hz, background load {a.load}, '
-          f'{a.seconds:.0f} s, {os.cpu_count()} CPUs')
+    print(f'sensor_rate {a.rate:.0f} Hz, executor {a.executor}, commands {a.command_rate:.0f} Hz, '
+          f'background load {a.load}, with [{" ".join(a.others)}], {a.seconds:.0f} s, '
+          f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}')
     if t.size > 2:
         d = np.diff(t)
         print(f'force received: {t.size / (t[-1] - t[0]):.1f} Hz; inter-arrival mean {d.mean() * 1e3:.3f} ms, '
               f'p99 {np.percentile(d, 99) * 1e3:.3f} ms, max {d.max() * 1e3:.3f} ms')
     else:
         print('force received: none')
-    timing = [s for arr in diags for s in arr.status if s.name.endswith('timing')]
-    if timing:
-        v = {kv.key: kv.value for kv in timing[-1].values}
+    if len(timing) > 1:
+        (t0, k0, v0), (t1, k1, v) = timing[0], timing[-1]
+        print(f'node ticks over the run: {(k1 - k0) / (t1 - t0):.1f} Hz; overruns '
+              f'{int(v["overruns"]) - int(v0["overruns"])}, dropped '
+              f'{float(v["dropped_time"]) - float(v0["dropped_time"]):.3f} s')
         print('node timing (last /diagnostics):', ', '.join(
             f'{k} {v[k]}' for k in ('publish_rate', 'ticks', 'late_ticks', 'overruns', 'dropped_time',
                                     'real_time_factor', 'tick_work_mean_us', 'tick_work_max_us')))

@@ -23,8 +23,10 @@ def core_steady_force(u_volts: float, seconds: float = 1.0, **changes) -> float:
     from flap_force_sim.params import PlantParams
     from flap_force_sim.plant import PneumaticPlant
 
+    from flap_force_sim.plant_sim_node import SPECS_BY_NAME
+
     params = PlantParams().replace(sensor_noise_rms=0.0, **changes)
-    plant = PneumaticPlant(params, seed=0, dt_sim=5e-5)
+    plant = PneumaticPlant(params, seed=0, dt_sim=SPECS_BY_NAME['dt_sim'].default)
     for _ in range(int(round(seconds / 1e-3))):
         plant.step(u_volts, 1e-3)
     return float(plant.measure().force[0])
@@ -327,6 +329,39 @@ def test_start_up_refuses_bad_combination(ros_context):
     with pytest.raises(ValueError, match='p_supply'):
         PlantSimNode(context=ros_context, parameter_overrides=[
             Parameter('supply_pressure', value=9.0e4)])
+
+
+def test_shipped_yaml_matches_declarations():
+    from flap_force_control.tools.param_yaml import load_flat
+
+    from flap_force_sim.plant_sim_node import SPECS
+    path = ros_helpers.ROOT / 'src' / 'flap_force_sim' / 'config' / 'plant_sim.yaml'
+    assert load_flat(path, 'plant_sim') == {s.name: s.default for s in SPECS}
+
+
+def test_params_file_sets_defaults_and_explicit_parameters_win(ros_context, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from flap_force_sim.plant_sim_node import PlantSimNode
+    path = tmp_path / 'plant.yaml'
+    path.write_text('plant:\n  p_supply: 6.0e+5\n  mass: 4.0\n  sensor_bias: 2.0\n'
+                    '  contact:\n    damping_ratio: 0.2\n')
+    node = PlantSimNode(context=ros_context, parameter_overrides=[
+        Parameter('params_file', value=str(path)), Parameter('sensor_bias', value=-1.0)])
+    try:
+        assert node.get_parameter('supply_pressure').value == 6.0e5   # from the file
+        assert node.params.mass == 4.0 and node.params.contact.damping_ratio == 0.2
+        assert node.get_parameter('sensor_bias').value == -1.0        # the explicit value wins
+        assert node.params.sensor_bias == -1.0
+    finally:
+        node.destroy_node()
+    path.write_text('plant:\n  not_a_field: 1.0\n')
+    with pytest.raises(ValueError, match='not_a_field'):
+        PlantSimNode(context=ros_context, parameter_overrides=[
+            Parameter('params_file', value=str(path))])
+    with pytest.raises(ValueError, match='cannot read'):
+        PlantSimNode(context=ros_context, parameter_overrides=[
+            Parameter('params_file', value=str(tmp_path / 'missing.yaml'))])
 
 
 def test_installed_executable_publishes_and_stops_cleanly(domain_id, ros_context):

@@ -67,7 +67,8 @@ SPECS = [
     ParamSpec('seed', 0, 'Seed of the sensor-noise generator.', '-', 0, 2**31 - 1, read_only=True),
     ParamSpec('sensor_rate', 1000.0, 'Sensor sample and publish rate (the timer rate).', 'Hz',
               100.0, 5000.0, read_only=True),
-    ParamSpec('dt_sim', 5e-5, 'Largest RK4 sub-step of the plant integration.', 's', 1e-6, 1e-3,
+    ParamSpec('dt_sim', 1e-4, 'Largest RK4 sub-step of the plant integration (the core shortens it '
+              'further where its fastest pole needs it for stability).', 's', 1e-6, 1e-3,
               read_only=True),
     ParamSpec('frame_id', 'tool_contact', 'header.frame_id of force, chamber_pressure and '
               'cylinder_state.', read_only=True),
