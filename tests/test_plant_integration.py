@@ -20,7 +20,8 @@ def _profile(k):
 def _perturbed():
     p = PlantParams(**QUIET)
     return [p,
-            p.replace(mass=3.4, p_supply=6.2e5, u_deadband_high=5.3),
+            p.replace(mass=3.4, p_supply=6.2e5, u_deadband_high=5.3, p_supply_ripple=3e4,
+                      p_supply_ripple_freq=20.0, sensor_tool_mass=0.4, return_spring_rate=200.0),
             p.replace(friction_coulomb=2.6, friction_static=3.5, curvature_radius=0.02,
                       tilt_angle=0.4),
             p.replace(dead_volume=2.2e-5, polytropic_index=1.2, contact={"damping_ratio": 0.2},

@@ -4,11 +4,11 @@ ROS-free, numpy only. SI units throughout (m, s, N, Pa, kg, V).
 
 State of one plant (``nx = 6``, order of :data:`STATE_NAMES`)::
 
-    x = [S_v, P3, l_x, v, z, F_s]
+    x = [S_v, P3, l_x, v, z, F_m]
 
 ``S_v`` signed effective valve area [m^2] (> 0 supply -> chamber, < 0 chamber -> exhaust),
 ``P3`` chamber pressure, absolute [Pa], ``l_x`` slide position [m] (+ toward the
-workpiece), ``v`` slide velocity [m/s], ``z`` LuGre bristle deflection [m], ``F_s``
+workpiece), ``v`` slide velocity [m/s], ``z`` LuGre bristle deflection [m], ``F_m``
 anti-alias-filtered sensor force [N].
 
 Equations (paper Eqs 12-16 as reconstructed in the project's paper notes; docs/physics.md)::
@@ -21,20 +21,21 @@ Equations (paper Eqs 12-16 as reconstructed in the project's paper notes; docs/p
     chamber    dP3/dt = n R T (m_in - m_out - rho1 (P3 - P1)) / V - n P3 S_q v / V,
                V = V_w + S_q l_x
     contact    d = l_x - (l_surface + w(t) + wear(t)),
-               F_c = max(0, C_z(R_jq) d^1.5 + 2 zeta sqrt(k(d) m) d_dot)  for d > 0, else 0
+               F_p = max(0, C_z(R_jq) d^1.5 + 2 zeta sqrt(k(d) m) d_dot)  for d > 0, else 0
     friction   dz/dt = v - sigma0 |v| z / g(v),   g(v) = F_c + (F_s - F_c) exp(-(v/v_s)^2),
                F_f = sigma0 z + sigma1 exp(-(v/v_s)^2) dz/dt + sigma2 v    (LuGre)
-    slide      m dv/dt = S_q (P3 - P1) - F_f - F_c + m g cos(A) - (F_r0 + k_r l_x) + F_stop
-    sensor     dF_s/dt = (F_c + m_t (dv/dt - g cos A) - F_s) / tau_aa,
-               sample_k = F_s(t_k) + bias + N(0, sigma^2) at t_k = k / f_s
+    slide      m dv/dt = S_q (P3 - P1) - F_f - F_p + m g cos(A) - (F_r0 + k_r l_x) + F_stop
+    sensor     dF_m/dt = (F_p + m_t (dv/dt - g cos A) - F_m) / tau_aa,
+               sample_k = F_m(t_k) + bias + N(0, sigma^2) at t_k = k / f_s
 
 The contact law (``C_z`` and the damping ``2 zeta sqrt(k m)``) comes from
 :class:`~flap_force_sim.contact.ContactModel`: ``C_z`` is its ``force_coefficient`` and the
 damped force is the formula of its ``damped_force`` written out inline for speed (a test
 checks the two agree).
 
-Integration: classical fixed-step RK4 with sub-steps of at most ``dt_sim`` inside each
-``step(u, dt)`` (zero-order hold on the command), split at the sensor sample instants.
+Integration: classical RK4 in equal sub-steps of at most ``dt_sim`` inside each
+``step(u, dt)`` (zero-order hold on the command), split at the sensor sample instants and
+shortened where the fastest pole needs it for stability (``PneumaticPlant._nsub``).
 A single plant runs on a scalar fast path (plain Python floats, no numpy per sub-step);
 a batch of N plants runs the same equations vectorised over (6, N) arrays.
 """
