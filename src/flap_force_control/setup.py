@@ -31,6 +31,7 @@ setup(
             'flap_param = flap_force_control.tools.param_cli:main',
             'metrics = flap_force_control.metrics_node:main',
             'setpoint_generator = flap_force_control.setpoint_node:main',
+            'reproduce_paper = flap_force_control.reproduce_paper:main',
         ],
     },
 )

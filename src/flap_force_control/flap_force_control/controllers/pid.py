@@ -44,8 +44,8 @@ ANTI_WINDUP_MODES = ("back_calculation", "conditional", "none")
 class PIDConfig(ConfigMixin):
     """PID gains and options (effort ``u`` in V, force in N)."""
 
-    kp: float = 0.02  # proportional gain [V/N]
-    ki: float = 0.1  # integral gain [V/(N s)]
+    kp: float = 0.164  # proportional gain [V/N] (tuned on the simulated plant, docs/controllers.md)
+    ki: float = 6.41  # integral gain [V/(N s)]
     kd: float = 0.0  # derivative gain [V s/N]
     derivative_tau: float = 0.005  # first-order filter time constant T_f of the D term [s]
     anti_windup: str = "back_calculation"  # "back_calculation", "conditional" or "none"

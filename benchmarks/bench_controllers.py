@@ -1,0 +1,70 @@
+"""Per-update cost of the four control laws (scalar mode and batch mode), and of one closed loop.
+
+Run: python benchmarks/bench_controllers.py   (prints a Markdown table; append it to
+BENCHMARKS.md under "## Controllers"). Timing is wall clock on the machine at hand.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+
+from flap_force_control.controllers import CONTROLLER_NAMES, make_controller
+from flap_force_control.harness import STEP, nominal_model, run_controller
+from flap_force_control.reproduce_paper import DEADBAND, GAINS, RATE_FILTER
+
+
+def _inputs(n_steps: int, n: int | None):
+    rng = np.random.default_rng(0)
+    shape = (n_steps,) if n is None else (n_steps, n)
+    x = 60.0 + rng.normal(0.0, 1.0, shape)
+    dx = rng.normal(0.0, 100.0, shape)
+    return x, dx
+
+
+def per_update(name: str, n: int | None, n_steps: int = 20000, repeats: int = 3) -> float:
+    """Best-of-``repeats`` mean cost of one ``update`` [s] (whole batch for ``n``)."""
+    ctrl = make_controller(name, GAINS[name], nominal_model(), deadband=DEADBAND, batch=n)
+    x, dx = _inputs(n_steps, n)
+    if n is None:
+        x, dx = x.tolist(), dx.tolist()
+    best = np.inf
+    for _ in range(repeats):
+        ctrl.reset()
+        t0 = time.perf_counter()
+        for k in range(n_steps):
+            ctrl.update(x[k], dx[k], 60.0, 0.0, 0.0, 1e-3)
+        best = min(best, (time.perf_counter() - t0) / n_steps)
+    return best
+
+
+def main() -> None:
+    print(f"Python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
+    print()
+    print("| law | scalar update [us] | batch of 200: per update [us] | per plant [us] |")
+    print("| --- | --- | --- | --- |")
+    for name in CONTROLLER_NAMES:
+        s = per_update(name, None)
+        b = per_update(name, 200, n_steps=2000)
+        extra = " (25 rules)" if name == "afsmc" else ""
+        print(f"| {name}{extra} | {1e6 * s:.1f} | {1e6 * b:.1f} | {1e6 * b / 200:.2f} |")
+    print()
+    print("| closed loop, 1 s step at 1 kHz (plant RK4 at 50 us + controller + rate filter) | wall [s] |")
+    print("| --- | --- |")
+    exp = STEP.replace(duration=1.0)
+    for name in ("pid", "afsmc"):
+        t0 = time.perf_counter()
+        run_controller(name, GAINS[name], None, exp, deadband=DEADBAND, rate_filter=RATE_FILTER)
+        print(f"| {name}, one plant | {time.perf_counter() - t0:.2f} |")
+    from flap_force_sim.params import PlantParams
+
+    t0 = time.perf_counter()
+    run_controller("afsmc", GAINS["afsmc"], [PlantParams()] * 50, exp, deadband=DEADBAND, rate_filter=RATE_FILTER)
+    dt = time.perf_counter() - t0
+    print(f"| afsmc, batch of 50 plants | {dt:.2f} ({dt / 50:.3f} per plant) |")
+
+
+if __name__ == "__main__":
+    main()

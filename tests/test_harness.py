@@ -1,0 +1,136 @@
+"""Offline closed loop (harness) and the reproduce_paper tool."""
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flap_force_control import reproduce_paper as rp
+from flap_force_control.controllers import make_controller
+from flap_force_control.harness import SINE, STEP, Experiment, nominal_model, reference, run_controller, simulate
+from flap_force_sim.params import PlantParams
+from flap_force_sim.plant import PneumaticPlant
+
+SHORT_STEP = replace(STEP, duration=0.6, settle_time=0.3)
+
+
+def test_reference_profiles():
+    t = np.array([0.0, 0.25, 0.5])
+    r, dr, ddr = reference(SINE, t)
+    np.testing.assert_allclose(r, 70.0 + 60.0 * np.sin(math.pi * t))
+    np.testing.assert_allclose(dr, 60.0 * math.pi * np.cos(math.pi * t))
+    np.testing.assert_allclose(ddr, -60.0 * math.pi ** 2 * np.sin(math.pi * t))
+    r, dr, ddr = reference(STEP, t)
+    np.testing.assert_allclose(r, 60.0)
+    assert np.all(dr == 0) and np.all(ddr == 0)
+    with pytest.raises(ValueError, match="kind"):
+        Experiment(kind="ramp")
+
+
+@pytest.mark.parametrize("row", rp.ROWS)
+def test_every_controller_tracks_the_step(row):
+    # the conservative paper PID settles slowest: it gets a longer run before the window
+    exp = replace(STEP, duration=2.0, settle_time=1.5) if row == "pid" else SHORT_STEP
+    res = run_controller(rp._law(row), rp.GAINS[row], None, exp, seed=3,
+                         deadband=rp.DEADBAND, rate_filter=rp.RATE_FILTER)
+    m = res.metrics()
+    # reaches the 60 N step and holds it: settled error well below 1 N for every law
+    bound = 1.0 if row == "pid" else 0.6
+    assert m.mean_abs_error_settled < bound
+    assert abs(np.mean(res.true_force[-100:, 0]) - 60.0) < bound
+    assert np.all(np.isfinite(res.command)) and np.all((res.command >= 0) & (res.command <= 10))
+
+
+def test_batch_run_matches_per_plant_behaviour():
+    plants = [PlantParams(), PlantParams().replace(valve_tau=3.6e-3)]
+    res = run_controller("afsmc", rp.GAINS["afsmc"], plants, SHORT_STEP, seed=0,
+                         deadband=rp.DEADBAND, rate_filter=rp.RATE_FILTER)
+    assert res.measured.shape == (600, 2)
+    single = run_controller("afsmc", rp.GAINS["afsmc"], plants[1], SHORT_STEP, seed=0,
+                            deadband=rp.DEADBAND, rate_filter=rp.RATE_FILTER)
+    # different noise draws, same physics: settled errors agree within the noise level
+    e_b = np.mean(np.abs(res.measured - res.reference)[300:, 1])
+    e_s = np.mean(np.abs(single.measured - single.reference)[300:, 0])
+    assert abs(e_b - e_s) < 0.1
+
+
+def test_simulate_refuses_mismatched_batch():
+    plant = PneumaticPlant([PlantParams()] * 2)
+    ctrl = make_controller("pid", rp.GAINS["pid"], nominal_model())
+    with pytest.raises(ValueError, match="batch"):
+        simulate(ctrl, plant, SHORT_STEP)
+
+
+def test_paper_ranking_on_a_fixed_seed():
+    """Mean |e| ranking of the paper, PID > SMC sat > SMC sgn > AFSMC, with 10 % between neighbours.
+
+    Holds on the sine. On the step the whole-run mean is dominated by the reaching transient,
+    which SMC sgn and AFSMC share (same surface and reaching law): there they tie (within 5 %),
+    as measured and reported in docs/controllers.md.
+    """
+    exps = {"step": replace(STEP, duration=1.0), "sine": replace(SINE, duration=1.5)}
+    for name, exp in exps.items():
+        e = {}
+        for row in ("pid", "smc_sat", "smc_sgn", "afsmc"):
+            res = run_controller(rp._law(row), rp.GAINS[row], None, exp, seed=0,
+                                 deadband=rp.DEADBAND, rate_filter=rp.RATE_FILTER)
+            e[row] = float(res.mean_abs_error()[0])
+        assert e["pid"] > 1.1 * e["smc_sat"], (name, e)
+        assert e["smc_sat"] > 1.1 * e["smc_sgn"], (name, e)
+        if name == "sine":
+            assert e["smc_sgn"] > 1.1 * e["afsmc"], (name, e)
+            assert e["afsmc"] <= 1.0, (name, e)
+        else:  # a 1 s step: the 0.5 N transient share of a 3 s run weighs three times as much here
+            assert e["afsmc"] < 1.05 * e["smc_sgn"], (name, e)
+            assert e["afsmc"] <= 3.0 * 0.6, (name, e)
+
+
+def test_perturbed_plants_stay_within_spread():
+    plants, f = rp.perturbed_plants(50, seed=1)
+    assert len(plants) == 50 and f.shape == (50, len(rp.PERTURBED))
+    assert np.all((f >= 0.7) & (f <= 1.3))
+    base = PlantParams()
+    vol = np.array([p.dead_volume for p in plants]) / base.dead_volume
+    np.testing.assert_allclose(vol, f[:, 1])
+
+
+def test_gains_file_matches_the_code():
+    import yaml
+
+    path = Path(__file__).resolve().parents[1] / "src/flap_force_control/config/controller_gains.yaml"
+    data = yaml.safe_load(path.read_text())
+    for row in rp.ROWS:
+        cfg = type(rp.GAINS[row]).from_dict(data[row])
+        assert cfg == rp.GAINS[row], row
+    assert rp.DEADBAND.to_dict() == data["deadband"]
+    assert rp.RATE_FILTER.to_dict() == data["rate_filter"]
+
+
+def test_quick_cli_writes_json(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    plots = tmp_path / "plots"
+    assert rp.main(["--quick", "--seeds", "1", "--json", str(out), "--plots", str(plots),
+                    "--robustness", "4"]) == 0
+    doc = json.loads(out.read_text())
+    for exp in ("step", "sine"):
+        for row in rp.ROWS:
+            m = doc["experiments"][exp][row]
+            for key in rp.METRIC_KEYS:
+                assert isinstance(m[key], float) and math.isfinite(m[key]), (exp, row, key)
+    rob = doc["robustness"]
+    assert rob["plants"] == 4
+    for row in rp.ROWS:
+        assert rob[row]["median"] <= rob[row]["p95"]
+    assert set(rob["afsmc_beats"]) == {"pid", "pid_tuned", "smc_sgn", "smc_sat"}
+    assert all(0.0 <= v <= 1.0 for v in rob["afsmc_beats"].values())
+    assert len(list(plots.glob("*.png"))) == 11
+    text = capsys.readouterr().out
+    assert "Table 2" in text and "afsmc" in text
+
+
+def test_cli_refuses_small_robustness_without_quick():
+    with pytest.raises(SystemExit):
+        rp.main(["--robustness", "10"])
