@@ -29,6 +29,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
 import ros_helpers  # noqa: E402
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (Linux /proc)."""
+    with open(f'/proc/{pid}/stat') as fh:
+        fields = fh.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def _burn(stop_at):
     x = 0
     while time.time() < stop_at:
@@ -99,7 +106,9 @@ def main():
     arrivals.clear()
     diags.clear()
     timing.clear()
+    cpu0, wall0 = _cpu_seconds(proc.pid), time.monotonic()
     ros_helpers.spin_until(ex, lambda: False, a.seconds)
+    cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
     out = ros_helpers.stop(proc)
     for p in others:
         ros_helpers.stop(p)
@@ -120,9 +129,11 @@ def main():
               f'p99 {np.percentile(d, 99) * 1e3:.3f} ms, max {d.max() * 1e3:.3f} ms')
     else:
         print('force received: none')
+    print(f'plant_sim CPU: {100 * cpu:.0f} % of one core')
     if len(timing) > 1:
         (t0, k0, v0), (t1, k1, v) = timing[0], timing[-1]
-        print(f'node ticks over the run: {(k1 - k0) / (t1 - t0):.1f} Hz; overruns '
+        print(f'node ticks over the run: {(k1 - k0) / (t1 - t0):.1f} Hz '
+              f'({1e6 * cpu * (t1 - t0) / max(k1 - k0, 1):.0f} us CPU per tick); overruns '
               f'{int(v["overruns"]) - int(v0["overruns"])}, dropped '
               f'{float(v["dropped_time"]) - float(v0["dropped_time"]):.3f} s')
         print('node timing (last /diagnostics):', ', '.join(
