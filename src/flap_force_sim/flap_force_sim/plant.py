@@ -308,12 +308,73 @@ def _rk4_vec(X, t, h, nsub, Scmd, c):
     return X
 
 
+#: The right-hand side for Python floats, inlined four times into the scalar RK4 kernel by
+#: :func:`_make_scalar_kernel` (inputs ``tt, Sv, P, l, v, z, Fs, Scmd``; outputs ``dP, a, dz,
+#: Fc``). Same equations, same operation order as :func:`_deriv_vec`.
+_SCALAR_RHS = """
+Ps = Ps0 + Psa * sin(ws * tt)  # RIPPLE
+Ps = Ps0  # STEADY
+if Sv > 0.0:
+    if P < Ps:
+        up = Ps; r = P / Ps; sg = 1.0
+    else:
+        up = P; r = Ps / P; sg = -1.0
+elif Sv < 0.0:
+    if P > P1:
+        up = P; r = P1 / P; sg = 1.0
+    else:
+        up = P1; r = P / P1; sg = -1.0
+else:
+    up = 0.0; r = 0.0; sg = 0.0
+if r <= rc:
+    tau = xi1
+elif r <= rl:
+    ar = r ** ik
+    tau = xi2 * sqrt(ar * ar - r * ar)
+else:
+    tau = lam * (1.0 - r)
+md = sg * dsq * Sv * up * tau - rho1 * (P - P1)
+dP = (nRT * md - npSq * P * v) / (Vw + Sq * l)
+lc = lsurf
+rate = 0.0
+ph = ww * tt + wphi  # WAV
+lc += wA * sin(ph)  # WAV
+rate = wA * ww * cos(ph)  # WAV
+lc += wc + wr * tt  # WEAR
+rate += wr  # WEAR
+d = l - lc
+if d > 0.0:
+    sd = sqrt(d)
+    Fc = Cz * d * sd + cd * sqrt(sd) * (v - rate)
+    if Fc < 0.0:
+        Fc = 0.0
+else:
+    Fc = 0.0
+e = exp(-v * v * ivs2)
+dz = v - s0 * abs(v) * z / (Fcoul + dF * e)
+F = Sq * (P - P1) - (s0 * z + s1 * e * dz + s2 * v) - Fc + Fg - (Frs0 + krs * l)
+if l < 0.0:
+    Fst = -kst * l - cst * v
+    if Fst > 0.0:
+        F += Fst
+elif l > L:
+    Fst = kst * (l - L) + cst * v
+    if Fst > 0.0:
+        F -= Fst
+a = F * im
+"""
+
+
 def _make_scalar_kernel(q: dict):
     """Build the scalar RK4 integrator of one plant from its plain-float coefficients.
 
     Returns ``(integrate, contact)``: ``integrate(x, t, h, nsub, Scmd) -> list`` on a list
     of 6 floats and ``contact(t, l, v) -> float``. The equations are those of
-    :func:`_deriv_vec`, written for Python floats.
+    :func:`_deriv_vec`, written for Python floats (:data:`_SCALAR_RHS`); ``integrate`` is
+    generated with the right-hand side inlined into the four RK4 stages, the inactive
+    disturbance terms left out and the coefficients bound as local variables, which
+    saves the per-call and per-name-lookup overhead of CPython (``integrate.source``
+    holds the generated code).
     """
     itv = q["itv"]; dsq = q["dsq"]; xi1 = q["xi1"]; xi2 = q["xi2"]; rc = q["rc"]
     ik = q["ik"]; lam = q["lam_slope"]; rl = R_LAMINAR; npoly = q["npoly"]; nRT = q["nRT"]
@@ -329,83 +390,47 @@ def _make_scalar_kernel(q: dict):
     wear = wr != 0.0 or wc != 0.0
     sqrt = math.sqrt; exp = math.exp; sin = math.sin; cos = math.cos
 
-    def tau_of(r):
-        if r <= rc:
-            return xi1
-        if r <= rl:
-            ar = r ** ik
-            return xi2 * sqrt(ar * ar - r * ar)
-        return lam * (1.0 - r)
-
-    def f(t, Sv, P, l, v, z, Fs, Scmd):
-        Ps = Ps0 + Psa * sin(ws * t) if ripple else Ps0
-        if Sv > 0.0:
-            if P < Ps:
-                md = dsq * Sv * Ps * tau_of(P / Ps)
-            else:
-                md = -dsq * Sv * P * tau_of(Ps / P)
-        elif Sv < 0.0:
-            if P > P1:
-                md = dsq * Sv * P * tau_of(P1 / P)
-            else:
-                md = -dsq * Sv * P1 * tau_of(P / P1)
+    ns = dict(itv=itv, dsq=dsq, xi1=xi1, xi2=xi2, rc=rc, ik=ik, lam=lam, rl=rl, npSq=npoly * Sq,
+              nRT=nRT, Sq=Sq, Vw=Vw, rho1=rho1, P1=P1, im=im, Fcoul=Fcoul, dF=dF, ivs2=ivs2,
+              s0=s0, s1=s1, s2=s2, krs=krs, Frs0=Frs0, kst=kst, cst=cst, L=L, lsurf=lsurf,
+              Cz=Cz, cd=cd, mt=mt, its=its, gcos=gcos, Fg=Fg, Ps0=Ps0, Psa=Psa, ws=ws, wA=wA,
+              ww=ww, wphi=wphi, wr=wr, wc=wc, sqrt=sqrt, exp=exp, sin=sin, cos=cos)
+    drop = {"# RIPPLE"} if not ripple else {"# STEADY"}
+    if not wav:
+        drop.add("# WAV")
+    if not wear:
+        drop.add("# WEAR")
+    body = "\n".join(line.split("  #")[0] for line in _SCALAR_RHS.strip("\n").splitlines()
+                     if not any(line.endswith(m) for m in drop))
+    stages = []
+    for k, (tt, w, prev) in enumerate((("ti", None, None), ("tm", "hh", "a"),
+                                        ("tm", "hh", "b"), ("ti + h", "h", "c"))):
+        out = "abcd"[k]
+        lines = [f"tt = {tt}"]
+        if prev is None:
+            lines.append("Sv = x0; P = x1; l = x2; v = x3; z = x4; Fs = x5")
         else:
-            md = 0.0
-        md -= rho1 * (P - P1)
-        V = Vw + Sq * l
-        dP = (nRT * md - npoly * Sq * P * v) / V
-        lc = lsurf
-        rate = 0.0
-        if wav:
-            ph = ww * t + wphi
-            lc += wA * sin(ph)
-            rate = wA * ww * cos(ph)
-        if wear:
-            lc += wc + wr * t
-            rate += wr
-        d = l - lc
-        if d > 0.0:
-            sd = sqrt(d)
-            Fc = Cz * d * sd + cd * sqrt(sd) * (v - rate)
-            if Fc < 0.0:
-                Fc = 0.0
-        else:
-            Fc = 0.0
-        e = exp(-v * v * ivs2)
-        dz = v - s0 * abs(v) * z / (Fcoul + dF * e)
-        F = Sq * (P - P1) - (s0 * z + s1 * e * dz + s2 * v) - Fc + Fg - (Frs0 + krs * l)
-        if l < 0.0:
-            Fst = -kst * l - cst * v
-            if Fst > 0.0:
-                F += Fst
-        elif l > L:
-            Fst = kst * (l - L) + cst * v
-            if Fst > 0.0:
-                F -= Fst
-        a = F * im
-        return (Scmd - Sv) * itv, dP, v, a, dz, (Fc + mt * (a - gcos) - Fs) * its
-
-    def integrate(x, t, h, nsub, Scmd):
-        x0, x1, x2, x3, x4, x5 = x
-        hh = 0.5 * h
-        h6 = h / 6.0
-        for i in range(nsub):
-            ti = t + i * h
-            a0, a1, a2, a3, a4, a5 = f(ti, x0, x1, x2, x3, x4, x5, Scmd)
-            tm = ti + hh
-            b0, b1, b2, b3, b4, b5 = f(tm, x0 + hh * a0, x1 + hh * a1, x2 + hh * a2,
-                                       x3 + hh * a3, x4 + hh * a4, x5 + hh * a5, Scmd)
-            c0, c1, c2, c3, c4, c5 = f(tm, x0 + hh * b0, x1 + hh * b1, x2 + hh * b2,
-                                       x3 + hh * b3, x4 + hh * b4, x5 + hh * b5, Scmd)
-            d0, d1, d2, d3, d4, d5 = f(ti + h, x0 + h * c0, x1 + h * c1, x2 + h * c2,
-                                       x3 + h * c3, x4 + h * c4, x5 + h * c5, Scmd)
-            x0 += h6 * (a0 + 2.0 * (b0 + c0) + d0)
-            x1 += h6 * (a1 + 2.0 * (b1 + c1) + d1)
-            x2 += h6 * (a2 + 2.0 * (b2 + c2) + d2)
-            x3 += h6 * (a3 + 2.0 * (b3 + c3) + d3)
-            x4 += h6 * (a4 + 2.0 * (b4 + c4) + d4)
-            x5 += h6 * (a5 + 2.0 * (b5 + c5) + d5)
-        return [x0, x1, x2, x3, x4, x5]
+            lines.append(f"Sv = x0 + {w} * {prev}0; P = x1 + {w} * {prev}1; "
+                         f"l = x2 + {w} * {prev}2; v = x3 + {w} * {prev}3; "
+                         f"z = x4 + {w} * {prev}4; Fs = x5 + {w} * {prev}5")
+        lines.extend(body.splitlines())
+        lines.append(f"{out}0 = (Scmd - Sv) * itv; {out}1 = dP; {out}2 = v; {out}3 = a; "
+                     f"{out}4 = dz; {out}5 = (Fc + mt * (a - gcos) - Fs) * its")
+        stages.extend(lines)
+    consts = ", ".join(f"{name}={name}" for name in ns)  # bound as fast locals
+    src = (f"def integrate(x, t, h, nsub, Scmd, *, {consts}):\n"
+           "    x0, x1, x2, x3, x4, x5 = x\n"
+           "    hh = 0.5 * h\n"
+           "    h6 = h / 6.0\n"
+           "    for i in range(nsub):\n"
+           "        ti = t + i * h\n"
+           "        tm = ti + hh\n"
+           + "".join(f"        {line}\n" for line in stages)
+           + "".join(f"        x{j} += h6 * (a{j} + 2.0 * (b{j} + c{j}) + d{j})\n" for j in range(6))
+           + "    return [x0, x1, x2, x3, x4, x5]\n")
+    exec(compile(src, "<flap_force_sim.plant scalar kernel>", "exec"), ns)
+    integrate = ns["integrate"]
+    integrate.source = src  # for inspection and debugging
 
     def contact(t, l, v):
         lc = lsurf
