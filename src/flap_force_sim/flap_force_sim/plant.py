@@ -460,7 +460,7 @@ class PneumaticPlant:
     params : PlantParams or sequence of PlantParams
         One parameter set per plant (a single one makes ``n = 1``). All plants of a
         batch must share ``sensor_rate`` (their samples are taken together).
-    seed : int or None
+    seed : int, sequence of int, or None
         Seed of the sensor-noise generator (``numpy.random.default_rng``). A batch
         draws its noise as one vector per sample, so a batch's noise is not that of
         single runs with the same seed; each is deterministic for a given seed and n.
