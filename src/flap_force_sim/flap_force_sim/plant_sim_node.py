@@ -38,7 +38,6 @@ import math
 import sys
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from flap_force_msgs.msg import ForceSetpoint, ValveCommand
 from geometry_msgs.msg import WrenchStamped
