@@ -666,6 +666,12 @@ class PneumaticPlant:
         seed : int, optional
             Reseed the noise generator.
 
+        Notes
+        -----
+        Runtime settings (tilt, supply pressure, curvature, waviness amplitude, wavelength
+        and feed, wear rate) are kept; the accumulated wear restarts at 0 and the waviness
+        phase at 0 at ``t0``.
+
         Raises
         ------
         ValueError
