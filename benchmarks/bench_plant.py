@@ -5,7 +5,7 @@ A script, not a test: prints a table of simulated seconds per wall second for on
 for Monte Carlo batches of 100 and 1000 plants under a fixed valve-command profile updated
 at 1 kHz (zero-order hold), with the maximum contact-force error of each run against a
 tight reference (the same RK4 with a 10 us step; solve_ivp DOP853 at rtol 1e-10 agrees
-with it to better than 1e-6 N). Pure numpy/scipy, no ROS.
+with it to about 1e-6 N over 0.3 s). Pure numpy/scipy, no ROS.
 
 Run from the repository root::
 
