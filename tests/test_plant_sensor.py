@@ -2,7 +2,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from flap_force_sim.params import PlantParams
 from flap_force_sim.plant import PneumaticPlant

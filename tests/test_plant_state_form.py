@@ -1,5 +1,4 @@
 """State form (Eq 17) from linearisation: consistency and match with the full model."""
-import math
 
 import numpy as np
 import pytest
