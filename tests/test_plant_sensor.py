@@ -2,6 +2,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from flap_force_sim.params import PlantParams
 from flap_force_sim.plant import PneumaticPlant
@@ -91,3 +92,18 @@ def test_reseed_on_reset():
     plant.step(5.0, 1e-3)
     b.append(plant.measure().force[0])
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("t0", [0.0, 1.0e6 + 0.3e-3, 3.7e5])
+def test_a_fresh_sample_every_control_period_even_at_large_times(t0):
+    # at large t the sum t + dt is rounded; samples must still land in their own period
+    p = PlantParams(sensor_noise_rms=0.0)
+    plant = PneumaticPlant(p)
+    plant.reset(force=30.0, t0=t0)
+    plant.step(5.0, ((math.floor(t0 * 1e3) + 1) / 1e3) - t0)  # align to the sample grid
+    last = plant.measure().force[0]
+    for _ in range(30):
+        plant.step(8.0, 1e-3)  # rising force
+        now = plant.measure().force[0]
+        assert now > last
+        last = now

@@ -750,7 +750,9 @@ class PneumaticPlant:
             Scmd = self._scmd(u_volts)
         t = self._t
         t_end = t + dt
-        tol = 1e-9 * dt
+        # a sample instant within tol of the interval's end belongs to it, and the end snaps
+        # to it: rounding of long sums of dt never makes a sample one step late
+        tol = 1e-6 * min(dt, 1.0 / self._fs)
         while True:
             ts = self._k / self._fs
             if ts <= t_end + tol:
@@ -758,6 +760,9 @@ class PneumaticPlant:
                 t = ts
                 self._sample()
                 self._k += 1
+                if abs(t_end - ts) <= tol:
+                    t_end = ts
+                    break
             else:
                 if t_end - t > tol:
                     self._integrate(t, t_end - t, Scmd)
