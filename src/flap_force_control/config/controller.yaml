@@ -1,7 +1,7 @@
-# Defaults of the controller node (flap_force_control/controller), generated from its
-# parameter declarations (flap_force_control.tools.param_yaml): unit and range on each line.
+# Defaults of the controller node (flap_force_control/controller), generated from its parameter
+# declarations (python -m flap_force_control.tools.param_docs --write-config src):
+# unit and range on each line.
 # ros2 run flap_force_control controller --ros-args --params-file controller.yaml
-# The nominal.* model is the simulated cell's state form at 60 N: identify it on a real cell.
 controller:
   ros__parameters:
     controller_type: "afsmc"                  # one of pid|smc_sgn|smc_sat|afsmc
@@ -13,6 +13,7 @@ controller:
     tool_mass: 0.0                            # [kg] range 0.0..50.0
     tare_samples: 200                         # [-] range 1..100000
     frame_id: "tool_contact"                  # (read only)
+    setpoint_hold_max: 0.02                   # [s] range 0.0..1.0
     watchdog_timeout: 0.05                    # [s] range 0.001..10.0
     force_limit: 200.0                        # [N] range 1.0..5000.0
     stroke_limit: 0.049                       # [m] range 0.0..10.0
@@ -22,39 +23,39 @@ controller:
     ramp_rate: 200.0                          # [N/s] range 0.1..100000.0
     resume_hold: 0.1                          # [s] range 0.0..60.0
     pid:
-      kp: 0.02                                # [V/N] range 0.0..10.0
-      ki: 0.1                                 # [V/(N s)] range 0.0..1000.0
+      kp: 0.164                               # [V/N] range 0.0..10.0
+      ki: 6.41                                # [V/(N s)] range 0.0..1000.0
       kd: 0.0                                 # [V s/N] range 0.0..1.0
       derivative_tau: 0.005                   # [s] range 1e-05..1.0
       anti_windup: "back_calculation"         # one of back_calculation|conditional|none
       tracking_gain: 20.0                     # [1/s] range 0.0..10000.0
     smc:
-      c1: 40.0                                # [1/s] range 0.01..10000.0
-      k: 20000.0                              # [N/s^2] range 0.0..100000000.0
-      tau: 20.0                               # [1/s] range 0.0..100000.0
+      c1: 80.0                                # [1/s] range 0.01..10000.0
+      k: 10000.0                              # [N/s^2] range 0.0..100000000.0
+      tau: 200.0                              # [1/s] range 0.0..100000.0
       phi: 0.02                               # [-] range 1e-06..10.0
       sat_scale: 0.0                          # [N/s] range 0.0..10000000.0
-      force_scale: 60.0                       # [N] range 0.1..10000.0
+      force_scale: 200.0                      # [N] range 0.1..10000.0
       transfer_time: 0.05                     # [s] range 0.0001..10.0
     afsmc:
-      c1: 40.0                                # [1/s] range 0.01..10000.0
-      k: 2000.0                               # [N/s^2] range 0.0..100000000.0
-      tau: 20.0                               # [1/s] range 0.0..100000.0
+      c1: 80.0                                # [1/s] range 0.01..10000.0
+      k: 5000.0                               # [N/s^2] range 0.0..100000000.0
+      tau: 200.0                              # [1/s] range 0.0..100000.0
       switching: "sat"                        # one of sat|sgn
       phi: 0.02                               # [-] range 1e-06..10.0
       sat_scale: 0.0                          # [N/s] range 0.0..10000000.0
-      force_scale: 60.0                       # [N] range 0.1..10000.0
-      r1: 200000.0                            # [1/s^2] range 0.0..10000000000.0
-      r2: 0.0                                 # [1/(s^2 V^2)] range 0.0..10000000000.0
-      g_min: 1.0                              # [N/(s^2 V)] range 1e-09..1000000000.0
-      dead_zone: 0.0                          # [N/s] range 0.0..10000000.0
+      force_scale: 200.0                      # [N] range 0.1..10000.0
+      r1: 30000.0                             # [1/s^2] range 0.0..10000000000.0
+      r2: 30000.0                             # [1/(s^2 V^2)] range 0.0..10000000000.0
+      g_min: 10000.0                          # [N/(s^2 V)] range 1e-09..1000000000.0
+      dead_zone: 20.0                         # [N/s] range 0.0..10000000.0
       sigma: 0.0                              # [1/s] range 0.0..10000.0
       theta_f_bound: .inf                     # [N/s^2] range 0.0..inf
       inputs: "state"                         # one of state|error
       centres_1: [0.0, 35.0, 70.0, 105.0, 140.0]# [N] range 1..None
       widths_1: [17.5]                        # [N] range 1..None
-      centres_2: [-2000.0, -1000.0, 0.0, 1000.0, 2000.0]# [N/s] range 1..None
-      widths_2: [500.0]                       # [N/s] range 1..None
+      centres_2: [-6000.0, -3000.0, 0.0, 3000.0, 6000.0]# [N/s] range 1..None
+      widths_2: [1500.0]                      # [N/s] range 1..None
       operating_point: 60.0                   # [N] range 0.0..10000.0
       separate_g: true
       freeze_when_limited: true

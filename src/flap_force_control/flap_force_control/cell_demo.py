@@ -225,7 +225,7 @@ def main(argv=None) -> int:
         return status or 1
     images = make_figures([result])
     for name, png in images.items():
-        (out / name).write_bytes(png)
+        (out / (name if name.endswith('.png') else f'{name}.png')).write_bytes(png)
     (out / 'report.html').write_text(make_report([result], images))
     m = result.metrics
     faults = int(float(monitor.controller.get('fault_count', 'nan'))) \

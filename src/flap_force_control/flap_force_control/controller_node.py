@@ -72,6 +72,8 @@ def _specs():
           'reading).', 'kg', 0.0, 50.0),
         S('tare_samples', 200, 'Samples averaged by the tare service.', '-', 1, 100000),
         S('frame_id', 'tool_contact', 'frame_id of the published messages.', read_only=True),
+        S('setpoint_hold_max', 0.02, 'Longest time the latest setpoint is carried forward with its '
+          'rate and acceleration (between setpoint messages).', 's', 0.0, 1.0),
     ]
     supervisor = [
         S('watchdog_timeout', sv.watchdog_timeout, 'Largest age of the latest force sample before '
@@ -186,6 +188,7 @@ class ControllerNode(Node):
         self._force_rx = None       # monotonic receipt time [s]
         self._position = None
         self._setpoint = None       # (F, dF, ddF)
+        self._sp_rx = 0.0           # monotonic receipt time of the latest setpoint [s]
         self._sp_msg = None
         self._joint_tilt = None     # [rad]
         self.last_command = self.values['safe_voltage']
@@ -294,7 +297,17 @@ class ControllerNode(Node):
 
     def _on_setpoint(self, msg: ForceSetpoint):
         self._setpoint = (msg.force, msg.force_rate, msg.force_accel)
+        self._sp_rx = time.monotonic()
         self._sp_msg = msg
+
+    def setpoint_now(self, now: float):
+        """The latest setpoint carried forward to ``now`` with its own derivatives (second-order
+        hold), so a setpoint stream slower than the control rate gives a smooth reference."""
+        if self._setpoint is None:
+            return None
+        f, df, ddf = self._setpoint
+        age = min(max(now - self._sp_rx, 0.0), self.values['setpoint_hold_max'])
+        return (f + df * age + 0.5 * ddf * age * age, df + ddf * age, ddf)
 
     def _on_cylinder(self, msg: JointState):
         if msg.position:
@@ -349,7 +362,7 @@ class ControllerNode(Node):
         dt = self.period
         age = None if self._force_rx is None else now - self._force_rx
         force = None if self._force is None else self.compensated(self._force)
-        sup = self.supervisor.step(now, dt, force, age, self._position, self._setpoint)
+        sup = self.supervisor.step(now, dt, force, age, self._position, self.setpoint_now(now))
         fault_changed = sup.fault != self.last_fault
         if sup.engaged:
             if self.last_mode not in ('approach', 'ramp', 'track'):
@@ -428,7 +441,9 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    sys.exit(rc.run(lambda: ControllerNode(), args=args))
+    """``controller [--executor events|single] [--ros-args ...]`` (events: about half the CPU per
+    tick of the single-threaded executor, see docs/plant_sim.md)."""
+    sys.exit(rc.main_with_executor('controller', lambda: ControllerNode(), args=args))
 
 
 if __name__ == '__main__':

@@ -579,57 +579,13 @@ class PlantSimNode(Node):
                 raise
 
 
-class _EventsLoop:
-    """rclpy's EventsExecutor spun with ``spin_once`` in a loop.
-
-    ``EventsExecutor.spin()`` of rclpy 7.1 (Jazzy) does not return on SIGINT/SIGTERM (measured: the
-    process keeps running until SIGKILL); ``spin_once`` with a timeout returns to Python, which sees the
-    context shut down by rclpy's signal handler and raises ExternalShutdownException.
-    """
-
-    def __init__(self):
-        from rclpy.experimental import EventsExecutor
-        self._ex = EventsExecutor()
-
-    def add_node(self, node):
-        self._ex.add_node(node)
-
-    def spin(self):
-        from rclpy.executors import ExternalShutdownException
-        ctx = self._ex.context
-        while ctx.ok():
-            try:
-                self._ex.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001 - only errors caused by a shutdown are swallowed
-                if ctx.ok():
-                    raise
-        raise ExternalShutdownException()
-
-
-def _executor_factory(kind: str):
-    if kind == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor
-    return _EventsLoop
-
-
 def main(args=None):
     """Console entry point ``plant_sim [--executor events|single] [--ros-args ...]``.
 
     ``--executor events`` (default) spins with rclpy's EventsExecutor, which costs about 40 % less CPU
     per 1 kHz tick than the SingleThreadedExecutor (docs/plant_sim.md); ``single`` is the classic one.
     """
-    import argparse
-
-    from rclpy.utilities import remove_ros_args
-
-    argv = sys.argv if args is None else args
-    ap = argparse.ArgumentParser(prog='plant_sim', description='Simulated pneumatic force plant.')
-    ap.add_argument('--executor', choices=('events', 'single'), default='events',
-                    help='rclpy executor (default: events)')
-    opts = ap.parse_args(remove_ros_args(argv)[1:])
-    sys.exit(rc.run(lambda: PlantSimNode(), args=argv,
-                    executor_factory=_executor_factory(opts.executor)))
+    sys.exit(rc.main_with_executor('plant_sim', lambda: PlantSimNode(), args=args))
 
 
 if __name__ == '__main__':

@@ -109,15 +109,37 @@ class ParamSpec:
 def declare(node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
     """Declare every spec on ``node``; return ``{name: value}`` (overrides from the command line or
     ``parameter_overrides`` already applied). Raises ValueError naming a bad start-up value."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
     values = {}
+    overrides = getattr(node, '_parameter_overrides', {})
     for spec in specs:
-        param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        _coerce_override(overrides, spec)
+        try:
+            param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            raise ValueError(f'parameter {spec.name}: {exc}') from None
         value = param.value
         reason = check_value(spec, value)
         if reason:
             raise ValueError(f'parameter {spec.name}: {reason}')
         values[spec.name] = value
     return values
+
+
+def _coerce_override(overrides: dict, spec: ParamSpec) -> None:
+    """Let ``-p rate:=1000`` (an integer on the command line) set a double parameter, as users
+    expect; rclpy itself would refuse the declaration with a type error."""
+    p = overrides.get(spec.name)
+    if p is None or isinstance(spec.default, bool):
+        return
+    if isinstance(spec.default, float) and p.type_ == Parameter.Type.INTEGER:
+        overrides[spec.name] = Parameter(spec.name, Parameter.Type.DOUBLE, float(p.value))
+    elif (isinstance(spec.default, (list, tuple)) and spec.default
+          and all(isinstance(v, float) for v in spec.default)
+          and p.type_ == Parameter.Type.INTEGER_ARRAY):
+        overrides[spec.name] = Parameter(spec.name, Parameter.Type.DOUBLE_ARRAY,
+                                         [float(v) for v in p.value])
 
 
 def check_value(spec: ParamSpec, value) -> str | None:
@@ -237,10 +259,62 @@ def stamp_to_sec(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+class EventsLoop:
+    """rclpy's EventsExecutor spun with ``spin_once`` in a loop.
+
+    The EventsExecutor costs about half the CPU per 1 kHz tick of the SingleThreadedExecutor
+    (docs/plant_sim.md), but ``EventsExecutor.spin()`` of rclpy 7.1 (Jazzy) does not return on
+    SIGINT/SIGTERM; ``spin_once`` with a timeout returns to Python, which sees the context shut down by
+    rclpy's signal handler and raises ExternalShutdownException.
+    """
+
+    def __init__(self):
+        from rclpy.experimental import EventsExecutor
+        self._ex = EventsExecutor()
+
+    def add_node(self, node):
+        self._ex.add_node(node)
+
+    def spin(self):
+        ctx = self._ex.context
+        while ctx.ok():
+            try:
+                self._ex.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 - only errors caused by a shutdown are swallowed
+                if ctx.ok():
+                    raise
+        raise ExternalShutdownException()
+
+
+def executor_factory(kind: str):
+    """``'events'`` (default of the fast nodes) or ``'single'`` (SingleThreadedExecutor)."""
+    if kind == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor
+    if kind == 'events':
+        return EventsLoop
+    raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
+
+
+def main_with_executor(prog: str, node_factory, args=None, default: str = 'events') -> int:
+    """``main()`` of a node with an ``--executor events|single`` option before ``--ros-args``."""
+    import argparse
+
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if args is None else args
+    ap = argparse.ArgumentParser(prog=prog)
+    ap.add_argument('--executor', choices=('events', 'single'), default=default,
+                    help=f'rclpy executor (default: {default})')
+    opts = ap.parse_args(remove_ros_args(argv)[1:])
+    return run(node_factory, args=argv, executor_factory=executor_factory(opts.executor))
+
+
 def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> int:
     """Jazzy ``main()`` body: init, build the node, spin, exit quietly on Ctrl-C or external shutdown.
 
     A node that refuses its start-up parameters (ValueError) is reported in one line and exits 2.
+    A signal that arrives while the node is still being built ends it quietly too.
     """
     rclpy.init(args=args)
     node = None
@@ -258,6 +332,10 @@ def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> i
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2
+    except Exception:  # noqa: BLE001
+        if rclpy.ok():
+            raise
+        # an rclpy error caused by a shutdown (signal) during construction: nothing to report
     finally:
         if node is not None:
             close = getattr(node, 'close', None)

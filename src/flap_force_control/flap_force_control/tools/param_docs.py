@@ -15,6 +15,12 @@ import sys
 from pathlib import Path
 
 
+#: Nodes whose config/<node>.yaml this tool writes. The others keep files with notes of their own
+#: (plant_sim, setpoint_generator) or parameters declared outside SPECS (recorder); a test of each
+#: node checks its file against its declarations.
+WRITE_CONFIG = ('controller', 'metrics')
+
+
 def node_specs() -> dict:
     """``{node_name: (package, [ParamSpec, ...])}`` for every node of the suite."""
     from flap_force_sim import plant_sim_node
@@ -85,6 +91,8 @@ def main(argv=None) -> int:
     if args.write_config:
         from .param_yaml import render
         for name, (pkg, s) in specs.items():
+            if name not in WRITE_CONFIG:
+                continue
             target = Path(args.write_config) / pkg / 'config' / f'{name}.yaml'
             header = (f'Defaults of the {name} node ({pkg}/{name}), generated from its parameter\n'
                       'declarations (python -m flap_force_control.tools.param_docs --write-config src):\n'
