@@ -34,11 +34,11 @@ friction_coulomb: 2.0              # Coulomb (sliding) friction F_c [N], > 0; no
 friction_static: 3.0               # breakaway (static) friction F_s [N], >= F_c; notes s.5
 stribeck_velocity: 0.01            # Stribeck velocity v_s [m/s]; typical 5-20 mm/s for cylinder seals
 viscous: 30.0                      # viscous friction sigma2 [N s/m]; notes s.5
-bristle_stiffness: 30000.0         # LuGre sigma0 [N/m]; 0.1 mm pre-sliding at breakaway, RK4-stable at 2.5 m/s
+bristle_stiffness: 30000.0         # LuGre sigma0 [N/m]; about 0.1 mm pre-sliding at breakaway (seal compliance)
 bristle_damping: 600.0             # LuGre sigma1 at rest [N s/m]; 2 sqrt(sigma0 m): critically damped sticking
 return_spring_rate: 0.0            # optional return spring, pulls toward l_x = 0 [N/m]; none in the paper
 return_spring_preload: 0.0         # its force at l_x = 0 [N], >= 0
-stop_stiffness: 10000000.0         # end-stop contact stiffness [N/m]; 19 um at full force, RK4-stable
+stop_stiffness: 10000000.0         # end-stop contact stiffness [N/m]; 19 um at full force
 stop_damping: 5000.0               # end-stop damping [N s/m]; roughly critical for the moving mass
 # blade contact
 surface_position: 0.025            # slide position where the wheel touches the (unworn, flat) surface [m]; mid-stroke

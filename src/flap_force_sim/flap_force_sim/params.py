@@ -124,11 +124,11 @@ class PlantParams:
     friction_static: float = 3.0     # breakaway (static) friction F_s [N], >= F_c; notes s.5
     stribeck_velocity: float = 0.01  # Stribeck velocity v_s [m/s]; typical 5-20 mm/s for cylinder seals
     viscous: float = 30.0            # viscous friction sigma2 [N s/m]; notes s.5
-    bristle_stiffness: float = 3.0e4  # LuGre sigma0 [N/m]; 0.1 mm pre-sliding at breakaway, RK4-stable at 2.5 m/s
+    bristle_stiffness: float = 3.0e4  # LuGre sigma0 [N/m]; about 0.1 mm pre-sliding at breakaway (seal compliance)
     bristle_damping: float = 600.0   # LuGre sigma1 at rest [N s/m]; 2 sqrt(sigma0 m): critically damped sticking
     return_spring_rate: float = 0.0  # optional return spring, pulls toward l_x = 0 [N/m]; none in the paper
     return_spring_preload: float = 0.0  # its force at l_x = 0 [N], >= 0
-    stop_stiffness: float = 1.0e7    # end-stop contact stiffness [N/m]; 19 um at full force, RK4-stable
+    stop_stiffness: float = 1.0e7    # end-stop contact stiffness [N/m]; 19 um at full force
     stop_damping: float = 5.0e3      # end-stop damping [N s/m]; roughly critical for the moving mass
     # --- blade contact ------------------------------------------------------------------
     surface_position: float = 0.025  # slide position where the wheel touches the (unworn, flat) surface [m]; mid-stroke
