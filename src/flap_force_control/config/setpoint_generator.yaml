@@ -4,7 +4,7 @@
 # SI units (feed in m/s: 2.5e-3 m/s = 150 mm/min). path_file "" = the sample blade section.
 setpoint_generator:
   ros__parameters:
-    rate: 500.0                               # [Hz] range 1.0..5000.0 (read only)
+    rate: 200.0                               # [Hz] range 1.0..5000.0 (read only)
     frame_id: "tool_contact"                  # (read only)
     diagnostics_period: 1.0                   # [s] range 0.05..60.0 (read only)
     mode: "step"                              # one of step|sine|ramp|path

@@ -85,8 +85,15 @@ class Monitor:
         self.controller = {}
         self.metrics = {}
         self.errors = []
+        self.setpoint = None
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
+        from flap_force_msgs.msg import ForceSetpoint
+        self.node.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint,
+                                      rc.SETPOINT_QOS)
+
+    def _on_setpoint(self, msg):
+        self.setpoint = msg.force
 
     def _on_diag(self, msg):
         for st in msg.status:
@@ -175,7 +182,15 @@ def main(argv=None) -> int:
                 status = 1
                 break
             if monitor.path_complete:
-                log(f'path complete after {now:.1f} s')
+                log(f'path complete after {now:.1f} s; lifting off')
+                # let the end-of-path lift-off finish, so the stop does not count as an error
+                t_end = time.monotonic() + 5.0
+                while time.monotonic() < t_end and not (
+                        monitor.setpoint is not None and monitor.setpoint <= 0.5):
+                    executor.spin_once(timeout_sec=0.05)
+                t_end = time.monotonic() + 0.5
+                while time.monotonic() < t_end:
+                    executor.spin_once(timeout_sec=0.05)
                 break
             if now > args.timeout:
                 log(f'timeout after {args.timeout:.0f} s at {100 * monitor.progress:.0f} % of the path')

@@ -400,8 +400,8 @@ class SetpointRunner:
 def _specs():
     S = ParamSpec
     return [
-        S('rate', 500.0, 'Publishing rate of force_setpoint (the controller holds the latest one: '
-          'at 500 Hz the hold costs at most 2 ms of the reference, 0.38 N on the paper\'s sine).',
+        S('rate', 200.0, 'Publishing rate of force_setpoint (the controller carries the latest one '
+          'forward with its rate and acceleration between messages).',
           'Hz', 1.0, 5000.0, read_only=True),
         S('frame_id', 'tool_contact', 'header.frame_id of the setpoints.', read_only=True),
         S('diagnostics_period', 1.0, 'Period of the /diagnostics report.', 's', 0.05, 60.0,
