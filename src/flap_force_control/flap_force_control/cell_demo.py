@@ -85,15 +85,9 @@ class Monitor:
         self.controller = {}
         self.metrics = {}
         self.errors = []
-        self.setpoint = None
+        self.setpoint = None   # the setpoint generator's force, from its /diagnostics [N]
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
-        from flap_force_msgs.msg import ForceSetpoint
-        self.node.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint,
-                                      rc.SETPOINT_QOS)
-
-    def _on_setpoint(self, msg):
-        self.setpoint = msg.force
 
     def _on_diag(self, msg):
         for st in msg.status:
@@ -101,6 +95,10 @@ class Monitor:
             name = st.name
             if 'path_complete' in values:
                 self.path_complete = values['path_complete'] == 'true'
+                try:
+                    self.setpoint = float(values.get('force', 'nan'))
+                except ValueError:
+                    pass
                 try:
                     self.progress = float(values.get('progress', self.progress))
                 except ValueError:
@@ -184,11 +182,11 @@ def main(argv=None) -> int:
             if monitor.path_complete:
                 log(f'path complete after {now:.1f} s; lifting off')
                 # let the end-of-path lift-off finish, so the stop does not count as an error
-                t_end = time.monotonic() + 5.0
+                t_end = time.monotonic() + 6.0
                 while time.monotonic() < t_end and not (
                         monitor.setpoint is not None and monitor.setpoint <= 0.5):
                     executor.spin_once(timeout_sec=0.05)
-                t_end = time.monotonic() + 0.5
+                t_end = time.monotonic() + 0.3
                 while time.monotonic() < t_end:
                     executor.spin_once(timeout_sec=0.05)
                 break

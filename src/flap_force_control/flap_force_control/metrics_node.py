@@ -191,7 +191,7 @@ class MetricsNode(Node):
 
 
 def main(args=None):
-    sys.exit(rc.run(lambda: MetricsNode(), args=args))
+    sys.exit(rc.main_with_executor('metrics', lambda: MetricsNode(), args=args))
 
 
 if __name__ == '__main__':

@@ -43,7 +43,7 @@ from typing import Dict, List, Optional
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -350,7 +350,10 @@ def main(args=None) -> int:
     status = 0
     try:
         node = Recorder()
-        executor = SingleThreadedExecutor()
+        # rclpy's EventsExecutor: about half the CPU per message of the SingleThreadedExecutor,
+        # which matters at 1 kHz on several topics (spun in short steps, see above).
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

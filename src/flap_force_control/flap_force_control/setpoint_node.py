@@ -757,7 +757,7 @@ class SetpointGenerator(Node):
 
 def main(args=None):
     """Console script ``setpoint_generator``: exit 0, or 2 when the start-up parameters are refused."""
-    sys.exit(rc.run(lambda: SetpointGenerator(), args=args))
+    sys.exit(rc.main_with_executor('setpoint_generator', lambda: SetpointGenerator(), args=args))
 
 
 if __name__ == '__main__':

@@ -432,7 +432,20 @@ def _make_scalar_kernel(q: dict):
     integrate = ns["integrate"]
     integrate.source = src  # for inspection and debugging
 
+    cell = [Cz, cd]  # contact law coefficients, changeable without regenerating the kernel
+
+    def set_contact(Cz_new: float, cd_new: float) -> None:
+        """Change C_z and the damping coefficient in place (a new curvature radius): cheap,
+        where regenerating the kernel costs about 1.5 ms."""
+        integrate.__kwdefaults__["Cz"] = Cz_new
+        integrate.__kwdefaults__["cd"] = cd_new
+        cell[0] = Cz_new
+        cell[1] = cd_new
+
+    integrate.set_contact = set_contact
+
     def contact(t, l, v):
+        Cz, cd = cell
         lc = lsurf
         rate = 0.0
         if wav:
@@ -542,7 +555,11 @@ class PneumaticPlant:
         c.Cz = Cz
         # damped_force of ContactModel: c(d) = 2 zeta sqrt(1.5 C_z sqrt(d) m) = cd d^(1/4)
         c.cd = 2.0 * c.zeta * np.sqrt(1.5 * Cz * c.m)
-        self._kernel = None
+        kernel = getattr(self, "_kernel", None)
+        if kernel is not None:  # keep the generated scalar kernel, change its contact law only
+            kernel[0].set_contact(float(c.Cz[0]), float(c.cd[0]))
+        else:
+            self._kernel = None
         self._refresh_bounds()
 
     def _refresh_bounds(self):
