@@ -14,6 +14,7 @@ def test_curvature_change_keeps_the_scalar_kernel_and_matches_a_rebuilt_one():
     a.reset()
     b.reset()
     a.step(5.6, 1e-3)
+    b.step(5.6, 1e-3)
     kernel = a._kernel
     for k in range(100):
         radius = (0.03 + 1e-4 * k) * (1 if k % 2 else -1) * 3
