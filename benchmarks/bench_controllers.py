@@ -54,6 +54,7 @@ def main() -> None:
     print("| closed loop, 1 s step at 1 kHz (plant RK4 at 50 us + controller + rate filter) | wall [s] |")
     print("| --- | --- |")
     exp = STEP.replace(duration=1.0)
+    run_controller("pid", GAINS["pid"], None, exp.replace(duration=0.05))  # warm-up (imports, kernels)
     for name in ("pid", "afsmc"):
         t0 = time.perf_counter()
         run_controller(name, GAINS[name], None, exp, deadband=DEADBAND, rate_filter=RATE_FILTER)

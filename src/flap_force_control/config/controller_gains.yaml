@@ -49,7 +49,7 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs)
   sat_scale: 0.0
   force_scale: 200.0
   r1: 30000.0
-  r2: 30000.0
+  r2: 10000.0
   g_min: 10000.0
   dead_zone: 20.0
   adapt_limit: 300.0

@@ -87,7 +87,7 @@ GAINS = {
     "smc_sat": SMCConfig(switching="sat", k=1.0e4, **_SURFACE),
     "afsmc": AFSMCConfig(
         switching="sat", k=5.0e3, **_SURFACE,
-        r1=3.0e4, r2=3.0e4, g_min=1.0e4, dead_zone=20.0, adapt_limit=300.0,
+        r1=3.0e4, r2=1.0e4, g_min=1.0e4, dead_zone=20.0, adapt_limit=300.0,
         centres_1=(0.0, 35.0, 70.0, 105.0, 140.0), widths_1=(17.5,),
         centres_2=(-6000.0, -3000.0, 0.0, 3000.0, 6000.0), widths_2=(1500.0,),
         separate_g=True, freeze_when_limited=True,

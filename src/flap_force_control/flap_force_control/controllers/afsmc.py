@@ -76,7 +76,7 @@ class AFSMCConfig(ConfigMixin):
     sat_scale: float = 0.0  # S [N/s]; 0 means c1 * force_scale
     force_scale: float = 200.0  # force range for the default S [N]
     r1: float = 3.0e4  # adaptation gain of theta_f [1/s^2]
-    r2: float = 3.0e4  # adaptation gain of theta_g [1/(s^2 V^2)]
+    r2: float = 1.0e4  # adaptation gain of theta_g [1/(s^2 V^2)]
     g_min: float = 1.0e4  # projection floor of every theta_g element [N/(s^2 V)]
     dead_zone: float = 20.0  # no adaptation while |s| <= dead_zone [N/s]
     adapt_limit: float = 300.0  # no adaptation while |s| > adapt_limit (reaching phase) [N/s]
