@@ -565,3 +565,27 @@ def test_recover_refuses_non_mcap(tmp_path):
     p.write_bytes(b'nope')
     with pytest.raises(BagError, match='not an mcap file'):
         recover_mcap(p, tmp_path / 'out')
+
+
+@pytest.mark.parametrize('start, end', [(0.5005, None), (None, 1.2005), (0.2505, 1.7505)])
+def test_time_range_matches_the_core_on_the_same_samples(bags, start, end):
+    t, ref, force, u, limited = synthetic_run()
+    res = ab.analyze_bag(bags['mcap'], ab.AnalysisOptions(start=start, end=end))
+    keep = np.ones(t.size, bool)
+    if start is not None:
+        keep &= t - t[0] >= start   # bounds between samples: no rounding question at the edge
+    if end is not None:
+        keep &= t - t[0] <= end
+    core = tracking_metrics(t[keep], ref[keep], force[keep], u[keep], limited[keep],
+                            settle_time=0.5)
+    m = res.metrics
+    assert m.samples == int(keep.sum())
+    for key in ('mean_abs_error', 'rms_error', 'max_abs_error', 'chattering_tv',
+                'saturation_fraction'):
+        np.testing.assert_allclose(getattr(m, key), getattr(core, key), rtol=1e-6, err_msg=key)
+
+
+def test_bad_time_range_is_refused():
+    with pytest.raises(ValueError, match='end .* must be after start'):
+        ab.AnalysisOptions(start=2.0, end=1.0)
+    assert run_main('--start', 'nan', 'x')[0] == 2

@@ -76,6 +76,9 @@ class AnalysisOptions:
     time_source : {'header', 'receive'}
         Time base: the messages' ``header.stamp`` (default) or the bag's receive time
         stamps (for publishers that leave the header stamp unset).
+    start, end : float, optional
+        Analyse only samples with ``start <= t <= end`` [s], ``t`` counted from the first
+        force sample (the time axis of the table and plots); None: from the start / to the end.
     """
 
     settle_time: float = 0.5
@@ -84,6 +87,8 @@ class AnalysisOptions:
     step_threshold: float = 1.0
     max_plot_points: int = 20000
     time_source: str = 'header'
+    start: Optional[float] = None
+    end: Optional[float] = None
 
     def validate(self) -> Optional[str]:
         """None when valid, else the reason."""
@@ -97,7 +102,22 @@ class AnalysisOptions:
             return f"time_source must be 'header' or 'receive', got {self.time_source!r}"
         if self.max_plot_points < 10:
             return f'max_plot_points must be >= 10, got {self.max_plot_points}'
+        for name in ('start', 'end'):
+            v = getattr(self, name)
+            if v is not None and not math.isfinite(v):
+                return f'{name} must be a finite time [s], got {v}'
+        if self.start is not None and self.end is not None and self.end <= self.start:
+            return f'end ({self.end} s) must be after start ({self.start} s)'
         return None
+
+    def in_range(self, t: np.ndarray) -> np.ndarray:
+        """Mask of the times ``t`` [s, from the first force sample] inside [start, end]."""
+        keep = np.ones(t.shape, bool)
+        if self.start is not None:
+            keep &= t >= self.start
+        if self.end is not None:
+            keep &= t <= self.end
+        return keep
 
     def __post_init__(self):
         reason = self.validate()
@@ -408,6 +428,12 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
             keep, r, seg = track.hold_onto(t_ns)
             if not keep.any():
                 continue
+            if opts.start is not None or opts.end is not None:
+                window = opts.in_range((t_ns[keep] - t0) * 1e-9)
+                r, seg = r[window], seg[window]
+                keep[np.flatnonzero(keep)[~window]] = False
+                if not keep.any():
+                    continue
             t = (t_ns[keep] - t0) * 1e-9
             y = y[keep]
             r_ok = np.isfinite(r)
@@ -456,9 +482,9 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
                 lim = np.array([c[2] for c in chunk], bool)
                 tc = (t_ns - t0) * 1e-9
                 z = np.zeros_like(tc)
-                u_ok = np.isfinite(u)
+                u_ok = np.isfinite(u) & opts.in_range(tc)
                 if not u_ok.all():
-                    non_finite += int(np.count_nonzero(~u_ok))
+                    non_finite += int(np.count_nonzero(~np.isfinite(u)))
                     tc, u, lim, t_ns, z = tc[u_ok], u[u_ok], lim[u_ok], t_ns[u_ok], z[u_ok]
                     if tc.size == 0:
                         continue
@@ -694,6 +720,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='samples kept per plotted series (default 20000)')
     p.add_argument('--time-source', choices=('header', 'receive'), default='header',
                    help="time base: messages' header.stamp (default) or the bag's receive time")
+    p.add_argument('--start', type=float, default=None,
+                   help='analyse from this time on [s, from the first force sample]')
+    p.add_argument('--end', type=float, default=None,
+                   help='analyse up to this time [s, from the first force sample]')
     p.add_argument('-q', '--quiet', action='store_true', help='do not print the table')
     return p
 
@@ -705,7 +735,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         opts = AnalysisOptions(settle_time=args.settle_time, hf_cutoff_hz=args.hf_cutoff,
                                namespace=args.namespace, step_threshold=args.step_threshold,
                                max_plot_points=args.max_plot_points,
-                               time_source=args.time_source)
+                               time_source=args.time_source, start=args.start, end=args.end)
     except ValueError as err:
         print(f'analyze_bag: {err}', file=sys.stderr)
         return 2

@@ -5,11 +5,13 @@ A thin wrapper over :class:`flap_force_control.metrics.WindowedMetrics`, the sam
 
 Samples come from ``controller_state`` (reference, measured force, command before and after limiting, one
 sample per control period) when ``source`` is ``controller_state`` (default). With ``source`` = ``force``
-they come from the ``force`` stream, with ``force_setpoint`` held onto each force stamp and the latest
-``valve_command`` (the way a controller sees them): use this with a controller that publishes no state.
+they come from the ``force`` stream, with ``force_setpoint`` held onto each force stamp (the latest
+setpoint stamped at or before it, as ``analyze_bag`` aligns them) and the latest ``valve_command``: use
+this with a controller that publishes no state, or to compare with a recorded bag.
 """
 from __future__ import annotations
 
+import collections
 import math
 import sys
 
@@ -17,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from flap_force_msgs.msg import ControllerState, ForceSetpoint, TrackingMetrics, ValveCommand
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
 from flap_force_sim import ros_common as rc
 from flap_force_sim.ros_common import ParamSpec
@@ -42,6 +45,12 @@ SPECS = [
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
 
+#: Inputs: best effort like the sensor streams (matches their publishers), but a deep queue, because
+#: the metrics want every sample and may fall behind for a moment while computing a window.
+INPUT_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=500,
+                       reliability=QoSReliabilityPolicy.BEST_EFFORT,
+                       durability=QoSDurabilityPolicy.VOLATILE)
+
 
 def check_thresholds(values) -> str | None:
     """Cross-field rule: the ERROR threshold of the mean error must not be below the WARN one."""
@@ -65,6 +74,7 @@ class MetricsNode(Node):
         self._in_safe_state = False
         self._last_sample_t = -math.inf
         self._setpoint = None
+        self._sp_hist = collections.deque(maxlen=256)  # (stamp [s], force [N]) of recent setpoints
         self._command = (math.nan, False)
         self.last_result = None
         self.add_on_set_parameters_callback(self._on_set)
@@ -74,12 +84,12 @@ class MetricsNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
         if self.values['source'] == 'controller_state':
             self.create_subscription(ControllerState, 'controller_state', self._on_state,
-                                     rc.SENSOR_QOS)
+                                     INPUT_QOS)
         else:
-            self.create_subscription(WrenchStamped, 'force', self._on_force, rc.SENSOR_QOS)
+            self.create_subscription(WrenchStamped, 'force', self._on_force, INPUT_QOS)
             self.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint,
                                      rc.SETPOINT_QOS)
-            self.create_subscription(ValveCommand, 'valve_command', self._on_command, rc.SENSOR_QOS)
+            self.create_subscription(ValveCommand, 'valve_command', self._on_command, INPUT_QOS)
         self.timer = self.create_timer(self.values['publish_period'], self._publish)
 
     # parameters ------------------------------------------------------------------------------
@@ -126,6 +136,15 @@ class MetricsNode(Node):
 
     def _on_setpoint(self, msg: ForceSetpoint):
         self._setpoint = msg.force
+        self._sp_hist.append((rc.stamp_to_sec(msg.header.stamp), msg.force))
+
+    def _setpoint_at(self, t: float):
+        """The latest setpoint stamped at or before ``t`` (zero-order hold by stamp, the same
+        alignment as ``analyze_bag``); the oldest one held if all are later."""
+        for ts, f in reversed(self._sp_hist):
+            if ts <= t:
+                return f
+        return self._sp_hist[0][1]
 
     def _on_command(self, msg: ValveCommand):
         self._command = (msg.voltage, msg.limited)
@@ -141,7 +160,7 @@ class MetricsNode(Node):
         y = msg.wrench.force.z
         if t > self._last_sample_t and math.isfinite(y):
             self._last_sample_t = t
-            self.window.add(t, self._setpoint, y, u if math.isfinite(u) else None, limited)
+            self.window.add(t, self._setpoint_at(t), y, u if math.isfinite(u) else None, limited)
 
     # output ----------------------------------------------------------------------------------
     def _publish(self):
