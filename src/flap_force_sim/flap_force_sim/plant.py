@@ -38,10 +38,17 @@ Integration: classical RK4 in equal sub-steps of at most ``dt_sim`` inside each
 shortened where the fastest pole needs it for stability (``PneumaticPlant._nsub``).
 A single plant runs on a scalar fast path (plain Python floats, no numpy per sub-step);
 a batch of N plants runs the same equations vectorised over (6, N) arrays.
+
+Backends (``PneumaticPlant(backend=...)``): ``'python'`` is the above, the reference;
+``'numba'`` runs the same equations in the same operation order as compiled loops
+(:mod:`flap_force_sim._plant_numba`, numba optional, cached machine code); ``'auto'``
+(default) takes numba for batches (n > 1) when it is importable and Python otherwise
+(see docs/physics.md, "Backends", for the measurements behind the choice).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from typing import NamedTuple, Sequence
 
@@ -58,6 +65,8 @@ __all__ = [
     "NX",
     "valve_area_command",
     "effective_command",
+    "BACKENDS",
+    "numba_available",
 ]
 
 #: Names of the state components, in order.
@@ -69,6 +78,26 @@ NX = len(STATE_NAMES)
 STABLE_STEP = 2.5
 #: Most RK4 sub-steps one interval may take before the state is declared diverged [-].
 MAX_SUBSTEPS = 100000
+#: Accepted values of ``PneumaticPlant(backend=...)``.
+BACKENDS = ("auto", "python", "numba")
+#: Smallest batch that ``backend='auto'`` runs on numba (one plant stays on Python: a ROS
+#: node or a short test then never pays numba's import and cache load, about 0.5 s) [-].
+AUTO_NUMBA_MIN_PLANTS = 2
+
+
+def numba_available() -> bool:
+    """True when numba can be imported (the compiled backend is usable).
+
+    Only looks for the package; the import itself (about 0.3 s) happens when a plant first
+    uses the numba backend.
+    """
+    return importlib.util.find_spec("numba") is not None
+
+
+def _numba_kernels():
+    """The compiled kernels module (imports numba on first use)."""
+    from . import _plant_numba
+    return _plant_numba
 
 
 class Measurement(NamedTuple):
@@ -485,13 +514,24 @@ class PneumaticPlant:
         ``sigma0 |v| / F_c``, which grows with the slide speed. So a coarse ``dt_sim``
         (e.g. 0.5 ms for Monte Carlo runs) stays stable in fast free motion.
     fast_path : bool
-        Use the scalar (plain-float) integrator when ``n == 1`` (default True). Same
-        equations; about 10x faster for one plant.
+        Python backend only: use the scalar (plain-float) integrator when ``n == 1``
+        (default True). Same equations; about 10x faster for one plant.
+    backend : {'auto', 'python', 'numba'}
+        Integrator implementation. ``'python'``: the scalar kernel for one plant, numpy
+        for a batch (the reference). ``'numba'``: the same equations compiled with numba
+        (one plant and batches; needs the optional numba package, ImportError otherwise);
+        the first use on a machine compiles for about 10 s, later processes load the
+        cached code in about 0.5 s (import included). ``'auto'`` (default): numba for
+        batches of at least :data:`AUTO_NUMBA_MIN_PLANTS` plants when numba is
+        installed, else Python. Results agree with the Python path to rounding (about
+        1e-13 relative).
 
     Attributes
     ----------
     n : int
         Number of plants.
+    backend : str
+        The backend in use, ``'python'`` or ``'numba'`` (``'auto'`` resolved).
     params : tuple of PlantParams
     contact_models : tuple of ContactModel
         The contact law of each plant.
@@ -505,7 +545,7 @@ class PneumaticPlant:
     nx = NX
 
     def __init__(self, params, seed: int | None = 0, dt_sim: float = 5e-5,
-                 fast_path: bool = True):
+                 fast_path: bool = True, backend: str = "auto"):
         if isinstance(params, PlantParams):
             plist = (params,)
         else:
@@ -520,6 +560,19 @@ class PneumaticPlant:
         rates = {p.sensor_rate for p in plist}
         if len(rates) > 1:
             raise ValueError(f"sensor_rate must be the same for all plants of a batch, got {sorted(rates)}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, "
+                             f"got {backend!r}")
+        if backend == "numba" and not numba_available():
+            raise ImportError("backend='numba' needs the numba package (pip install numba, "
+                              "pinned in ros2_ws/requirements.txt); use backend='python' or "
+                              "'auto' to run without it")
+        if backend == "auto":
+            backend = ("numba" if len(plist) >= AUTO_NUMBA_MIN_PLANTS and numba_available()
+                       else "python")
+        self.backend = backend
+        self._nb = _numba_kernels() if backend == "numba" else None
+        self._nb_C = None
         self.params = plist
         self.n = len(plist)
         self.dt_sim = float(dt_sim)
@@ -560,6 +613,7 @@ class PneumaticPlant:
             kernel[0].set_contact(float(c.Cz[0]), float(c.cd[0]))
         else:
             self._kernel = None
+        self._nb_C = None
         self._refresh_bounds()
 
     def _refresh_bounds(self):
@@ -632,11 +686,32 @@ class PneumaticPlant:
                 f"{MAX_SUBSTEPS} sub-steps in {T!r} s")
         return max(1, n0, math.ceil(T * lam / STABLE_STEP))
 
+    def _coeff_matrix(self) -> np.ndarray:
+        """Coefficients of the numba kernels, rebuilt after a run-time setting changed."""
+        if self._nb_C is None:
+            self._nb_C = self._nb.pack(self._c, self.n)
+        return self._nb_C
+
     def _integrate(self, t, T, Scmd):
         if T <= 1e-15:
             return
         nsub = self._nsub(T, self._X[3])
         h = T / nsub
+        if self._nb is not None:
+            c = self._c
+            C = self._coeff_matrix()
+            X = self._X
+            if not X.flags.c_contiguous:
+                X = self._X = np.ascontiguousarray(X)
+            if self.n == 1:
+                ok = self._nb.rk4_one(X, C, t, h, nsub, float(Scmd), c.has_ripple, c.has_wav,
+                                      c.has_wear)
+            else:
+                ok = self._nb.rk4_batch(X, C, t, h, nsub, Scmd, c.has_ripple, c.has_wav,
+                                        c.has_wear)
+            if not ok:
+                raise FloatingPointError(f"plant state became non-finite at t = {t + T!r} s")
+            return
         if self.n == 1 and self.fast_path:
             x = self._scalar()[0](self._X[:, 0].tolist(), t, h, nsub, Scmd)
             self._X[:, 0] = x
@@ -705,6 +780,7 @@ class PneumaticPlant:
         c.wear_c = -c.wear_rate * t0
         c.flags()
         self._kernel = None
+        self._nb_C = None
         lc, _ = _boundary_vec(t0, c)
         lc = np.broadcast_to(lc, (self.n,)).astype(float)
         X = np.zeros((NX, self.n))
@@ -761,7 +837,7 @@ class PneumaticPlant:
         dt = float(dt)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        if self.n == 1 and self.fast_path:
+        if self.n == 1 and (self.fast_path or self._nb is not None):
             Scmd = self._scmd1(u_volts)
         else:
             Scmd = self._scmd(u_volts)
@@ -818,6 +894,11 @@ class PneumaticPlant:
     @property
     def true_force(self) -> np.ndarray:
         """Noise-free contact force of each plant now (damped, >= 0) [N], shape (n,)."""
+        if self.n == 1 and self._nb is not None:
+            c = self._c
+            return np.array([self._nb.contact_one(self._coeff_matrix(), self._t,
+                                                  float(self._X[2, 0]), float(self._X[3, 0]),
+                                                  c.has_wav, c.has_wear)])
         if self.n == 1 and self.fast_path:
             return np.array([self._scalar()[1](self._t, float(self._X[2, 0]), float(self._X[3, 0]))])
         F, _ = _contact_vec(self._t, self._X[2], self._X[3], self._c)
@@ -892,6 +973,7 @@ class PneumaticPlant:
         self._c.tilt = a
         self._c.flags()
         self._kernel = None
+        self._nb_C = None
 
     def set_supply_pressure(self, pressure):
         """Set the mean supply pressure, absolute [Pa] (above atmosphere plus ripple)."""
@@ -901,6 +983,7 @@ class PneumaticPlant:
             raise ValueError("supply pressure must be finite and exceed atmosphere plus ripple")
         c.Ps0 = p
         self._kernel = None
+        self._nb_C = None
         self._refresh_bounds()
 
     def set_curvature_radius(self, radius):
@@ -959,6 +1042,7 @@ class PneumaticPlant:
         c.wav_phi = phase_now - c.wav_w * t
         c.flags()
         self._kernel = None
+        self._nb_C = None
 
     def set_wear(self, rate=None, wear=None):
         """Change the flap wear: the wheel radius shrinks by ``wear(t)`` [m].
@@ -985,6 +1069,7 @@ class PneumaticPlant:
         c.wear_c = now - c.wear_rate * t
         c.flags()
         self._kernel = None
+        self._nb_C = None
 
     @property
     def wear(self) -> np.ndarray:

@@ -1,0 +1,159 @@
+"""The compiled (numba) backend of PneumaticPlant against the Python reference paths.
+
+Same equations, same operation order: the numba kernels must follow the scalar Python kernel
+(one plant) and the numpy batch (several plants) to rounding, through contact, lift-off and
+every run-time setter. The kernels are compiled with cache=True, so only the first run on a
+machine pays the compile (about 10 s).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flap_force_sim import plant as plant_mod
+from flap_force_sim.params import PlantParams
+from flap_force_sim.plant import PneumaticPlant
+
+RTOL = 1e-10
+#: a return spring pulls the slide back, so full exhaust lifts the wheel off the surface
+SPRING = dict(return_spring_preload=25.0, return_spring_rate=300.0)
+#: working scale of each state component (valve area, pressure, position, velocity, bristle,
+#: sensor filter): states are compared in these units, with an absolute floor of 1e-10 of
+#: the scale for values crossing zero
+SCALE = np.array([1e-7, 1e5, 1e-2, 1e-2, 1e-6, 1e2])
+
+
+def command(k: int) -> float:
+    """Valve voltage [V] of period k: press, exhaust hard enough to lift off, press again."""
+    t = k * 1e-3
+    if 0.12 <= t < 0.18:
+        return 0.5                       # full exhaust: the wheel leaves the surface
+    return 5.0 + 1.5 * math.sin(2 * math.pi * 6 * t) + 0.3 * math.sin(2 * math.pi * 41 * t)
+
+
+def run(plant: PneumaticPlant, steps: int, events: dict):
+    """Step ``plant`` with :func:`command`, applying ``events[k](plant)`` before period k;
+    returns (true force, sensor force, state) histories."""
+    F, Y, S = [], [], []
+    for k in range(steps):
+        if k in events:
+            events[k](plant)
+        plant.step(command(k), 1e-3)
+        F.append(plant.true_force)
+        Y.append(plant.measure().force)
+        S.append(plant.state)
+    return np.array(F), np.array(Y), np.array(S)
+
+
+def setters(n: int) -> dict:
+    """Run-time changes at fixed periods (array values for a batch of n > 1)."""
+    def v(*vals):
+        return vals[0] if n == 1 else np.array([vals[i % len(vals)] for i in range(n)])
+    return {
+        40: lambda p: p.set_curvature_radius(v(0.03, -0.08, math.inf)),
+        70: lambda p: p.set_tilt_angle(v(1.4, 1.2)),
+        90: lambda p: p.set_supply_pressure(v(5.5e5, 6.5e5)),
+        110: lambda p: p.set_waviness(amplitude=v(2e-5, 5e-5), wavelength=v(0.01, 0.02),
+                                      feed_speed=v(0.05, 0.1)),
+        150: lambda p: p.set_wear(rate=v(1e-5, 3e-5)),
+        230: lambda p: p.set_curvature_radius(v(0.05, 0.04)),
+        260: lambda p: p.set_wear(wear=v(1e-5, 0.0)),
+    }
+
+
+def assert_states_close(a, b):
+    np.testing.assert_allclose(a / SCALE, b / SCALE, rtol=RTOL, atol=1e-10)
+
+
+def test_one_plant_numba_follows_the_scalar_python_kernel():
+    p = PlantParams(sensor_noise_rms=0.05, p_supply_ripple=5e3, p_supply_ripple_freq=30.0,
+                    **SPRING)
+    ref = PneumaticPlant(p, seed=4, backend="python")
+    nb = PneumaticPlant(p, seed=4, backend="numba")
+    assert (ref.backend, nb.backend) == ("python", "numba")
+    for pl in (ref, nb):
+        pl.reset(force=40.0, seed=4)
+    Fr, Yr, Sr = run(ref, 320, setters(1))
+    Fn, Yn, Sn = run(nb, 320, setters(1))
+    # the run must exercise contact and lift-off, else the comparison proves little
+    assert Fr.max() > 20.0 and np.any(Fr[110:200] == 0.0) and Fr[-1] > 1.0
+    np.testing.assert_allclose(Fn, Fr, rtol=RTOL, atol=1e-9)
+    np.testing.assert_allclose(Yn, Yr, rtol=RTOL, atol=1e-9)
+    assert_states_close(Sn, Sr)
+    np.testing.assert_allclose(nb.wear, ref.wear, rtol=RTOL)
+
+
+def test_batch_numba_follows_the_numpy_batch_with_different_parameters():
+    base = PlantParams(sensor_noise_rms=0.0, **SPRING)
+    plist = [base,
+             base.replace(mass=base.mass * 1.2, curvature_radius=0.04),
+             base.replace(p_supply=5.8e5, p_supply_ripple=8e3, p_supply_ripple_freq=25.0,
+                          friction_coulomb=base.friction_coulomb * 1.3),
+             base.replace(dead_volume=base.dead_volume * 0.8, valve_tau=base.valve_tau * 1.3,
+                          contact={"E_bundle": base.contact.E_bundle * 0.7})]
+    ref = PneumaticPlant(plist, seed=2, backend="python")
+    nb = PneumaticPlant(plist, seed=2, backend="numba")
+    for pl in (ref, nb):
+        pl.reset(force=np.array([40.0, 30.0, 50.0, 20.0]))
+    Fr, Yr, Sr = run(ref, 300, setters(4))
+    Fn, Yn, Sn = run(nb, 300, setters(4))
+    assert np.all(Fr.max(axis=0) > 20.0) and np.all(np.any(Fr[110:260] == 0.0, axis=0))
+    np.testing.assert_allclose(Fn, Fr, rtol=RTOL, atol=1e-9)
+    np.testing.assert_allclose(Yn, Yr, rtol=RTOL, atol=1e-9)
+    assert_states_close(Sn, Sr)
+
+
+def test_batch_of_one_parameter_set_equals_single_numba_plants():
+    p = PlantParams(sensor_noise_rms=0.0)
+    batch = PneumaticPlant([p, p.replace(curvature_radius=0.05)], backend="numba")
+    one = PneumaticPlant(p.replace(curvature_radius=0.05), backend="numba")
+    for pl in (batch, one):
+        pl.reset(force=30.0)
+    for k in range(150):
+        batch.step(command(k), 1e-3)
+        one.step(command(k), 1e-3)
+    assert_states_close(batch.state[1], one.state[0])
+
+
+def test_auto_backend_choice(monkeypatch):
+    assert PneumaticPlant(PlantParams()).backend == "python"
+    assert PneumaticPlant([PlantParams()] * 2).backend == "numba"
+    monkeypatch.setattr(plant_mod, "numba_available", lambda: False)
+    assert PneumaticPlant([PlantParams()] * 2).backend == "python"
+
+
+def test_numba_backend_without_numba_is_a_clear_error(monkeypatch):
+    monkeypatch.setattr(plant_mod, "numba_available", lambda: False)
+    with pytest.raises(ImportError, match="backend='numba' needs the numba package"):
+        PneumaticPlant(PlantParams(), backend="numba")
+
+
+@pytest.mark.parametrize("bad", ["Numba", "jit", "", None])
+def test_unknown_backend_is_rejected_by_name(bad):
+    with pytest.raises(ValueError, match="backend must be one of 'auto', 'python', 'numba'"):
+        PneumaticPlant(PlantParams(), backend=bad)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_numba_reports_a_non_finite_state(n):
+    plant = PneumaticPlant([PlantParams()] * n, backend="numba")
+    x = plant.state
+    x[-1, 1] = np.nan  # chamber pressure of the last plant
+    plant.state = x
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        plant.step(5.5, 1e-3)
+
+
+def test_numba_true_force_uses_current_settings():
+    p = PlantParams(sensor_noise_rms=0.0)
+    ref = PneumaticPlant(p, backend="python")
+    nb = PneumaticPlant(p, backend="numba")
+    for pl in (ref, nb):
+        pl.reset(force=50.0)
+        pl.step(5.3, 1e-3)
+        pl.set_curvature_radius(0.03)   # changes the contact law without a step
+        pl.set_wear(wear=2e-6)
+    np.testing.assert_allclose(nb.true_force, ref.true_force, rtol=RTOL)
+    assert nb.true_force[0] > 1.0
