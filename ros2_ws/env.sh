@@ -26,6 +26,15 @@ if [ -n "${ZSH_VERSION:-}" ]; then
 else
   . "$_ff_ws/install/local_setup.bash"
 fi
+# The suite's executables by name (analyze_bag, reproduce_paper, flap_param, cell_demo, the nodes), for
+# machines without `ros2 run`.
+for _ff_pkg in flap_force_control flap_force_sim; do
+  case ":$PATH:" in
+    *":$_ff_ws/install/$_ff_pkg/lib/$_ff_pkg:"*) ;;
+    *) export PATH="$_ff_ws/install/$_ff_pkg/lib/$_ff_pkg:$PATH" ;;
+  esac
+done
+unset _ff_pkg
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export FLAP_FORCE_WS="$_ff_ws"
 unset _ff_ws _ff_venv

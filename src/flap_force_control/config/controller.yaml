@@ -39,16 +39,16 @@ controller:
       transfer_time: 0.05                     # [s] range 0.0001..10.0
     afsmc:
       c1: 80.0                                # [1/s] range 0.01..10000.0
-      k: 5000.0                               # [N/s^2] range 0.0..100000000.0
+      k: 3900.0                               # [N/s^2] range 0.0..100000000.0
       tau: 200.0                              # [1/s] range 0.0..100000.0
       switching: "sat"                        # one of sat|sgn
       phi: 0.02                               # [-] range 1e-06..10.0
       sat_scale: 0.0                          # [N/s] range 0.0..10000000.0
       force_scale: 200.0                      # [N] range 0.1..10000.0
-      r1: 30000.0                             # [1/s^2] range 0.0..10000000000.0
-      r2: 30000.0                             # [1/(s^2 V^2)] range 0.0..10000000000.0
+      r1: 18000.0                             # [1/s^2] range 0.0..10000000000.0
+      r2: 43000.0                             # [1/(s^2 V^2)] range 0.0..10000000000.0
       g_min: 10000.0                          # [N/(s^2 V)] range 1e-09..1000000000.0
-      dead_zone: 20.0                         # [N/s] range 0.0..10000000.0
+      dead_zone: 7.7                          # [N/s] range 0.0..10000000.0
       sigma: 0.0                              # [1/s] range 0.0..10000.0
       theta_f_bound: .inf                     # [N/s^2] range 0.0..inf
       inputs: "state"                         # one of state|error
