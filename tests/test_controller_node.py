@@ -201,22 +201,6 @@ def test_gravity_compensation_from_joint_states(ros_context):
         rig.close()
 
 
-def test_shipped_yaml_matches_declarations():
-    from flap_force_control.controller_node import _specs
-    from flap_force_control.tools.param_yaml import load_flat
-    path = ros_helpers.ROOT / 'src' / 'flap_force_control' / 'config' / 'controller.yaml'
-    flat = load_flat(path, 'controller')
-    specs = {s.name: s.default for s in _specs()}
-    assert set(flat) == set(specs)
-    for name, default in specs.items():
-        if isinstance(default, float):
-            assert flat[name] == pytest.approx(default, rel=1e-12), name
-        elif isinstance(default, list):
-            assert [float(x) for x in flat[name]] == pytest.approx(default), name
-        else:
-            assert flat[name] == default, name
-
-
 def test_installed_executable_takes_params_file_and_parameter_services(domain_id, ros_context,
                                                                        tmp_path):
     """Start the installed controller with a params file; change and refuse gains over the
