@@ -42,16 +42,16 @@ smc_sat:  # SMC with sat(s/(phi S)), S = c1 * force_scale
   transfer_time: 0.05
 afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs)
   c1: 80.0
-  k: 5000.0
+  k: 3900.0
   tau: 200.0
   switching: sat
   phi: 0.02
   sat_scale: 0.0
   force_scale: 200.0
-  r1: 30000.0
-  r2: 10000.0
+  r1: 18000.0
+  r2: 43000.0
   g_min: 10000.0
-  dead_zone: 20.0
+  dead_zone: 7.7
   adapt_limit: 300.0
   sigma: 0.0
   theta_f_bound: .inf

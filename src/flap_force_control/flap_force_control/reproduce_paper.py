@@ -11,7 +11,8 @@ window, RMS, max, chattering as total variation per second and RMS above 10 Hz).
 Options: ``--json FILE`` (machine-readable results), ``--plots DIR`` (PNG figures like the
 paper's Figs 6-13 and a robustness plot), ``--tune-pid`` (re-run the PID optimisation instead
 of using the cached gains), ``--robustness N`` (a Monte Carlo batch of N >= 200 plants with
-+-30 % perturbations), ``--quick`` (short runs for tests). Progress goes to stderr.
++-30 % perturbations), ``--tune-afsmc`` (the same for AFSMC's adaptation gains), ``--quick`` (short runs for
+tests). Progress goes to stderr.
 
 The gains are documented in docs/controllers.md; they live in :data:`GAINS`.
 """
@@ -49,6 +50,7 @@ __all__ = [
     "METRIC_KEYS",
     "run_experiments",
     "tune_pid",
+    "tune_afsmc",
     "perturbed_plants",
     "robustness",
     "main",
@@ -85,9 +87,11 @@ GAINS = {
     "pid_tuned": PIDConfig(kp=0.164, ki=6.41, kd=0.0, anti_windup="back_calculation", tracking_gain=20.0),
     "smc_sgn": SMCConfig(switching="sgn", k=1.0e4, **_SURFACE),
     "smc_sat": SMCConfig(switching="sat", k=1.0e4, **_SURFACE),
+    # r1, r2, k, dead_zone: cached result of tune_afsmc() (the same Nelder-Mead and cost as
+    # pid_tuned, from r1 3e4, r2 1e4, k 5e3, dead zone 20), rounded
     "afsmc": AFSMCConfig(
-        switching="sat", k=5.0e3, **_SURFACE,
-        r1=3.0e4, r2=1.0e4, g_min=1.0e4, dead_zone=20.0, adapt_limit=300.0,
+        switching="sat", k=3.9e3, **_SURFACE,
+        r1=1.8e4, r2=4.3e4, g_min=1.0e4, dead_zone=7.7, adapt_limit=300.0,
         centres_1=(0.0, 35.0, 70.0, 105.0, 140.0), widths_1=(17.5,),
         centres_2=(-6000.0, -3000.0, 0.0, 3000.0, 6000.0), widths_2=(1500.0,),
         separate_g=True, freeze_when_limited=True,
@@ -190,6 +194,41 @@ def tune_pid(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=Non
                                                            "initial_simplex": z0 + np.vstack([np.zeros(3), 0.5 * np.eye(3)])})
     kp, ki, kd = (float(v) for v in 10.0 ** r.x)
     return PIDConfig(kp=kp, ki=ki, kd=kd, anti_windup="back_calculation", tracking_gain=20.0)
+
+
+def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=None) -> AFSMCConfig:
+    """Tune AFSMC's ``r1, r2, k, dead_zone`` like :func:`tune_pid` (same cost, same optimiser).
+
+    Nelder-Mead over their log10 from (3e4, 1e4, 5e3, 20), at most ``maxfev`` evaluations; the
+    surface (``c1``, ``tau``) and the rule base stay as in :data:`GAINS`.
+    """
+    from scipy.optimize import minimize
+
+    exps = _experiments(quick)
+    nominal = nominal_model()
+    params = PlantParams()
+    base = GAINS["afsmc"]
+    calls = [0]
+
+    def cost(z):
+        r1, r2, k, dz = (float(v) for v in 10.0 ** np.asarray(z))
+        cfg = base.replace(r1=r1, r2=r2, k=k, dead_zone=dz)
+        total = 0.0
+        for exp in exps.values():
+            res = run_controller("afsmc", cfg, params, exp, seed=seed, nominal=nominal, deadband=DEADBAND,
+                                 rate_filter=RATE_FILTER)
+            mae = float(res.mean_abs_error()[0])
+            total += mae if math.isfinite(mae) else 1e6
+        calls[0] += 1
+        if progress:
+            progress(f"tune-afsmc {calls[0]}: r1 {r1:.4g} r2 {r2:.4g} k {k:.4g} dead_zone {dz:.4g} -> {total:.4f} N")
+        return total
+
+    z0 = np.log10([3.0e4, 1.0e4, 5.0e3, 20.0])
+    r = minimize(cost, z0, method="Nelder-Mead",
+                 options={"maxfev": maxfev, "initial_simplex": z0 + np.vstack([np.zeros(4), 0.3 * np.eye(4)])})
+    r1, r2, k, dz = (float(v) for v in 10.0 ** r.x)
+    return base.replace(r1=r1, r2=r2, k=k, dead_zone=dz)
 
 
 # --------------------------------------------------------------------------- robustness
@@ -359,6 +398,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
     ap.add_argument("--plots", metavar="DIR", help="write PNG figures (Figs 6-13 style) into DIR")
     ap.add_argument("--tune-pid", action="store_true", help="re-tune the pid_tuned row instead of using the cache")
+    ap.add_argument("--tune-afsmc", action="store_true",
+                    help="re-tune AFSMC's r1, r2, k, dead_zone instead of using the cache")
     ap.add_argument("--robustness", type=int, metavar="N", default=0,
                     help="also run N >= 200 perturbed plants (+-30 %%) as one batch")
     ap.add_argument("--robustness-experiment", choices=("sine", "step"), default="sine")
@@ -376,6 +417,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         _eprint("tuning pid_tuned (Nelder-Mead on the nominal plant) ...")
         gains["pid_tuned"] = tune_pid(quick=args.quick, maxiter=10 if args.quick else 60, progress=_eprint)
         _eprint(f"pid_tuned: {gains['pid_tuned']}")
+    if args.tune_afsmc:
+        _eprint("tuning afsmc adaptation gains (Nelder-Mead on the nominal plant) ...")
+        gains["afsmc"] = tune_afsmc(quick=args.quick, maxfev=8 if args.quick else 70, progress=_eprint)
+        _eprint(f"afsmc: {gains['afsmc']}")
     results = run_experiments(seeds=args.seeds, quick=args.quick, gains=gains, progress=_eprint,
                               keep_runs=bool(args.plots))
     print(f"Table 2 reproduction: mean over {args.seeds} seed(s), sensor noise "

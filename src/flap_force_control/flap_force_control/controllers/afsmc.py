@@ -69,16 +69,16 @@ class AFSMCConfig(ConfigMixin):
     """Gains, rule base and robustness options of the AFSMC (defaults: pneumatic force loop)."""
 
     c1: float = 80.0  # sliding-surface slope c_1 [1/s]
-    k: float = 5.0e3  # switching gain k [N/s^2]
+    k: float = 3.9e3  # switching gain k [N/s^2]
     tau: float = 200.0  # exponential reaching-law rate tau [1/s]
     switching: str = "sat"  # "sat" or "sgn"
     phi: float = 0.02  # boundary layer of sat relative to the scale S [-]
     sat_scale: float = 0.0  # S [N/s]; 0 means c1 * force_scale
     force_scale: float = 200.0  # force range for the default S [N]
-    r1: float = 3.0e4  # adaptation gain of theta_f [1/s^2]
-    r2: float = 1.0e4  # adaptation gain of theta_g [1/(s^2 V^2)]
+    r1: float = 1.8e4  # adaptation gain of theta_f [1/s^2]
+    r2: float = 4.3e4  # adaptation gain of theta_g [1/(s^2 V^2)]
     g_min: float = 1.0e4  # projection floor of every theta_g element [N/(s^2 V)]
-    dead_zone: float = 20.0  # no adaptation while |s| <= dead_zone [N/s]
+    dead_zone: float = 7.7  # no adaptation while |s| <= dead_zone [N/s]
     adapt_limit: float = 300.0  # no adaptation while |s| > adapt_limit (reaching phase) [N/s]
     sigma: float = 0.0  # sigma-modification leak towards theta_0 [1/s]
     theta_f_bound: float = math.inf  # box |theta_f - theta_f0| <= bound [N/s^2]
