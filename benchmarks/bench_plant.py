@@ -1,11 +1,14 @@
 #!/usr/bin/env python3
-"""Plant simulation speed and accuracy: fixed-step RK4 (scalar and batched) vs scipy solve_ivp.
+"""Plant simulation speed and accuracy: fixed-step RK4 (scalar and batched, Python and numba
+backends) vs scipy solve_ivp.
 
 A script, not a test: prints a table of simulated seconds per wall second for one plant and
 for Monte Carlo batches of 100 and 1000 plants under a fixed valve-command profile updated
 at 1 kHz (zero-order hold), with the maximum contact-force error of each run against a
 tight reference (the same RK4 with a 10 us step; solve_ivp DOP853 at rtol 1e-10 agrees
-with it to about 1e-6 N over 0.3 s). Pure numpy/scipy, no ROS.
+with it to about 1e-6 N over 0.3 s). Pure numpy/scipy (and numba when installed), no ROS.
+The numba rows are preceded by the compile time of the kernels in a fresh numba cache and
+their load time from that cache, each measured in a new process (import of numba included).
 
 Run from the repository root::
 
@@ -22,7 +25,9 @@ import argparse
 import math
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -32,7 +37,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
                                 "flap_force_sim"))
 
 from flap_force_sim.params import PlantParams  # noqa: E402
-from flap_force_sim.plant import PneumaticPlant  # noqa: E402
+from flap_force_sim.plant import PneumaticPlant, numba_available  # noqa: E402
 
 DT = 1e-3          # control period [s]
 F0 = 60.0          # start: preloaded equilibrium [N]
@@ -65,9 +70,9 @@ def monte_carlo(n: int, seed: int = 1) -> list[PlantParams]:
     return out
 
 
-def run_rk4(plist, T, dt_sim=5e-5, fast=True):
+def run_rk4(plist, T, dt_sim=5e-5, fast=True, backend="python"):
     """Fixed-step RK4 through PneumaticPlant.step; returns (wall s, forces (steps, n))."""
-    plant = PneumaticPlant(plist, dt_sim=dt_sim, fast_path=fast)
+    plant = PneumaticPlant(plist, dt_sim=dt_sim, fast_path=fast, backend=backend)
     plant.reset(force=F0)
     steps = int(round(T / DT))
     F = np.empty((steps, plant.n))
@@ -80,7 +85,7 @@ def run_rk4(plist, T, dt_sim=5e-5, fast=True):
 
 def run_ivp(plist, T, method="RK45", rtol=1e-6):
     """scipy solve_ivp over each control period on the same rhs; returns (wall s, forces)."""
-    plant = PneumaticPlant(plist)
+    plant = PneumaticPlant(plist, backend="python")
     plant.reset(force=F0)
     y = plant.state.ravel()
     atol = np.tile(ATOL, plant.n)
@@ -94,6 +99,22 @@ def run_ivp(plist, T, method="RK45", rtol=1e-6):
         y = sol.y[:, -1]
         F[k] = plant.contact_force(y, (k + 1) * DT)
     return (time.perf_counter() - t0, time.process_time() - c0), F
+
+
+def compile_times():
+    """(compile s, cached load s) of the numba kernels, each in a new process, or None."""
+    code = ("import sys, time; t = time.perf_counter(); sys.path.insert(0, sys.argv[1]); "
+            "from flap_force_sim import _plant_numba as m; m.warm_up(); "
+            "print(time.perf_counter() - t)")
+    src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src", "flap_force_sim")
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for _ in range(2):
+            r = subprocess.run([sys.executable, "-c", code, src], env=env, check=True,
+                               capture_output=True, text=True)
+            out.append(float(r.stdout.split()[-1]))
+    return tuple(out)
 
 
 def best(fn, repeat):
@@ -118,11 +139,18 @@ def main(argv=None):
     plants = {1: monte_carlo(1), 100: monte_carlo(100), 1000: monte_carlo(1000)}
     n_ref = 10  # plants of each batch checked against the reference (independent plants)
     rows = []
+    nb = numba_available()
+    times = compile_times() if nb else None
+    if nb:
+        PneumaticPlant(plants[1][0], backend="numba").step(5.0, DT)  # load the cached kernels
 
     def ref_forces(n, T):
         sub = plants[n][:min(n, n_ref)]
         _, F = run_rk4(sub, T, dt_sim=DT_REF, fast=(len(sub) == 1))
         return F
+
+    def numba(n, T, dt_sim):
+        return run_rk4(plants[n], T, dt_sim, backend="numba")
 
     T1, T100, T1000 = 1.0 * q, 0.25 * q, 0.1 * q   # same span for every integrator of a size
     cases = [
@@ -133,14 +161,23 @@ def main(argv=None):
         ("solve_ivp RK45 rtol 1e-6 per period", 1, T1, lambda T: run_ivp(plants[1], T)),
         ("solve_ivp LSODA rtol 1e-6 per period", 1, T1,
          lambda T: run_ivp(plants[1], T, "LSODA")),
+        ("RK4 numba, dt_sim 50 us", 1, T1, lambda T: numba(1, T, 5e-5)),
+        ("RK4 numba, dt_sim 500 us", 1, T1, lambda T: numba(1, T, 5e-4)),
         ("RK4 batch, dt_sim 50 us (default)", 100, T100, lambda T: run_rk4(plants[100], T)),
         ("RK4 batch, dt_sim 500 us", 100, T100, lambda T: run_rk4(plants[100], T, 5e-4)),
+        ("RK4 numba batch, dt_sim 50 us", 100, T100, lambda T: numba(100, T, 5e-5)),
+        ("RK4 numba batch, dt_sim 500 us", 100, T100, lambda T: numba(100, T, 5e-4)),
         ("solve_ivp RK45 rtol 1e-6 per period", 100, T100, lambda T: run_ivp(plants[100], T)),
         ("RK4 batch, dt_sim 50 us (default)", 1000, T1000, lambda T: run_rk4(plants[1000], T)),
         ("RK4 batch, dt_sim 500 us", 1000, T1000, lambda T: run_rk4(plants[1000], T, 5e-4)),
+        ("RK4 numba batch, dt_sim 50 us", 1000, T1000, lambda T: numba(1000, T, 5e-5)),
+        ("RK4 numba batch, dt_sim 500 us", 1000, T1000, lambda T: numba(1000, T, 5e-4)),
         ("solve_ivp RK45 rtol 1e-6 per period", 1000, T1000,
          lambda T: run_ivp(plants[1000], T)),
     ]
+    if not nb:
+        print("# numba is not installed: its rows are left out")
+        cases = [case for case in cases if "numba" not in case[0]]
     refs = {}
     for label, n, T, fn in cases:
         wall, cpu, F = best(lambda: fn(T), rep)
@@ -160,6 +197,10 @@ def main(argv=None):
           f"start at {F0:.0f} N; Monte Carlo spread of mass, supply, friction, volume, leak,")
     print(f"# valve lag, dead band, contact modulus; force error vs RK4 at {DT_REF * 1e6:.0f} us "
           f"on up to {n_ref} plants of each batch; wall = best of {rep}")
+    if times:
+        import numba as _numba
+        print(f"# numba {_numba.__version__}: kernels compiled in {times[0]:.1f} s (fresh cache), "
+              f"loaded from the cache in {times[1]:.2f} s (new processes, numba import included)")
     hdr = ("integrator", "plants", "sim s", "wall s", "x real time", "plant-s / wall s",
            "max |dF| [N]", "x real time (CPU s)")
     print("| " + " | ".join(hdr) + " |")
@@ -167,12 +208,15 @@ def main(argv=None):
     for label, n, T, wall, rt, ps, err, rtc in rows:
         print(f"| {label} | {n} | {T:.3g} | {wall:.3f} | {rt:.3g} | {ps:.3g} | {err:.2e} "
               f"| {rtc:.3g} |")
-    for tag in ("50 us", "500 us"):
-        rk = [r for r in rows if r[0].startswith("RK4") and tag in r[0] and "vector" not in r[0]]
+    for backend, tag in [(b, t) for b in ("python", "numba") for t in ("50 us", "500 us")]:
+        rk = [r for r in rows if r[0].startswith("RK4") and tag in r[0] and "vector" not in r[0]
+              and (("numba" in r[0]) == (backend == "numba"))]
+        if not rk:
+            continue
         single = next(r[4] for r in rk if r[1] == 1)
         batch = max(r[5] for r in rk if r[1] > 1)
         err = max(r[6] for r in rk)
-        print(f"# goals at dt_sim {tag}: one plant >= 1000x real time: {single:.3g}x "
+        print(f"# goals, {backend} at dt_sim {tag}: one plant >= 1000x real time: {single:.3g}x "
               f"({'met' if single >= 1000 else f'missed by {1000 / single:.0f}x'}); "
               f"batched >= 1e4 plant-s/s: {batch:.3g} "
               f"({'met' if batch >= 1e4 else f'missed by {1e4 / batch:.0f}x'}); "

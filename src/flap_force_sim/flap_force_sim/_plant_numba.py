@@ -217,10 +217,22 @@ def contact_one(C, t, l, v, wav, wear):
     return Fc if Fc > 0.0 else 0.0
 
 
+_warm = False
+
+
 def warm_up() -> None:
-    """Compile (or load from the cache) the kernels now rather than at the first step."""
+    """Compile (or load from the cache) every kernel now rather than at its first use.
+
+    Called by :class:`~flap_force_sim.plant.PneumaticPlant` when it is built with the numba
+    backend, so the cost (about 10 s on a fresh cache, 0.2-0.5 s from the cache) falls at
+    construction and never inside a run; later calls return at once.
+    """
+    global _warm
+    if _warm:
+        return
     C = np.ones((1, len(FIELDS)))
     X = np.ones((6, 1))
     rk4_one(X, C, 0.0, 1e-6, 1, 0.0, False, False, False)
     rk4_batch(X, C, 0.0, 1e-6, 1, np.zeros(1), False, False, False)
     contact_one(C, 0.0, 0.0, 0.0, False, False)
+    _warm = True

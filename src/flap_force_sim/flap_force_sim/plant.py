@@ -572,6 +572,8 @@ class PneumaticPlant:
                        else "python")
         self.backend = backend
         self._nb = _numba_kernels() if backend == "numba" else None
+        if self._nb is not None:
+            self._nb.warm_up()  # compile or load every kernel now, not within a run
         self._nb_C = None
         self.params = plist
         self.n = len(plist)
