@@ -157,3 +157,12 @@ def test_numba_true_force_uses_current_settings():
         pl.set_wear(wear=2e-6)
     np.testing.assert_allclose(nb.true_force, ref.true_force, rtol=RTOL)
     assert nb.true_force[0] > 1.0
+
+
+def test_kernel_column_constants_follow_the_field_list():
+    from flap_force_sim import _plant_numba as nb
+    plant = PneumaticPlant([PlantParams(), PlantParams(mass=4.0)], backend="numba")
+    C = nb.pack(plant._c, plant.n)
+    for j, name in enumerate(nb.FIELDS):
+        assert getattr(nb, "_" + name.upper()) == j, name
+        np.testing.assert_array_equal(C[:, j], getattr(plant._c, name))

@@ -6,7 +6,7 @@ imports it only when a plant asks for the compiled backend. The equations and th
 operation order are those of the scalar Python kernel (``plant._SCALAR_RHS``), written
 once as :func:`_rk4_plant` and compiled with ``cache=True`` (the machine code is kept in
 numba's cache, ``__pycache__`` beside this file or the user-wide numba cache, so the
-compile cost, a few seconds, is paid once per machine and source version).
+compile cost, about 10 s, is paid once per machine and source version).
 
 No coefficient is baked into the machine code: every per-plant coefficient lives in a
 row of a float64 array ``C`` of shape ``(n, len(FIELDS))`` built by :func:`pack` from the
@@ -35,6 +35,48 @@ FIELDS = ("itv", "dsq", "xi1", "xi2", "rc", "ik", "lam_slope", "npSq", "nRT", "S
           "cst", "L", "lsurf", "Cz", "cd", "mt", "its", "gcos", "Fg", "Ps0", "Psa", "ws",
           "wav_A", "wav_w", "wav_phi", "wear_rate", "wear_c")
 
+# column index of each coefficient (compile-time constants of the kernels)
+_ITV = 0
+_DSQ = 1
+_XI1 = 2
+_XI2 = 3
+_RC = 4
+_IK = 5
+_LAM_SLOPE = 6
+_NPSQ = 7
+_NRT = 8
+_SQ = 9
+_VW = 10
+_RHO1 = 11
+_P1 = 12
+_IM = 13
+_FC = 14
+_DF = 15
+_IVS2 = 16
+_S0 = 17
+_S1 = 18
+_S2 = 19
+_KRS = 20
+_FRS0 = 21
+_KST = 22
+_CST = 23
+_L = 24
+_LSURF = 25
+_CZ = 26
+_CD = 27
+_MT = 28
+_ITS = 29
+_GCOS = 30
+_FG = 31
+_PS0 = 32
+_PSA = 33
+_WS = 34
+_WAV_A = 35
+_WAV_W = 36
+_WAV_PHI = 37
+_WEAR_RATE = 38
+_WEAR_C = 39
+
 _RL = float(R_LAMINAR)
 
 
@@ -62,12 +104,11 @@ def pack(c, n: int) -> np.ndarray:
 @njit(cache=True, inline="always", error_model="numpy")
 def _rhs(C, i, tt, Sv, P, l, v, z, ripple, wav, wear):
     """Right-hand side of plant ``i`` (returns dP, a, dz, Fc): ``plant._SCALAR_RHS``."""
-    # column indices follow FIELDS
     if ripple:
-        Ps = C[i, 32] + C[i, 33] * math.sin(C[i, 34] * tt)
+        Ps = C[i, _PS0] + C[i, _PSA] * math.sin(C[i, _WS] * tt)
     else:
-        Ps = C[i, 32]
-    P1 = C[i, 12]
+        Ps = C[i, _PS0]
+    P1 = C[i, _P1]
     if Sv > 0.0:
         if P < Ps:
             up = Ps; r = P / Ps; sg = 1.0
@@ -80,50 +121,50 @@ def _rhs(C, i, tt, Sv, P, l, v, z, ripple, wav, wear):
             up = P1; r = P / P1; sg = -1.0
     else:
         up = 0.0; r = 0.0; sg = 0.0
-    if r <= C[i, 4]:
-        tau = C[i, 2]
+    if r <= C[i, _RC]:
+        tau = C[i, _XI1]
     elif r <= _RL:
-        ar = r ** C[i, 5]
-        tau = C[i, 3] * math.sqrt(ar * ar - r * ar)
+        ar = r ** C[i, _IK]
+        tau = C[i, _XI2] * math.sqrt(ar * ar - r * ar)
     else:
-        tau = C[i, 6] * (1.0 - r)
-    md = sg * C[i, 1] * Sv * up * tau - C[i, 11] * (P - P1)
-    Sq = C[i, 9]
-    dP = (C[i, 8] * md - C[i, 7] * P * v) / (C[i, 10] + Sq * l)
-    lc = C[i, 25]
+        tau = C[i, _LAM_SLOPE] * (1.0 - r)
+    md = sg * C[i, _DSQ] * Sv * up * tau - C[i, _RHO1] * (P - P1)
+    Sq = C[i, _SQ]
+    dP = (C[i, _NRT] * md - C[i, _NPSQ] * P * v) / (C[i, _VW] + Sq * l)
+    lc = C[i, _LSURF]
     rate = 0.0
     if wav:
-        wA = C[i, 35]
-        ww = C[i, 36]
-        ph = ww * tt + C[i, 37]
+        wA = C[i, _WAV_A]
+        ww = C[i, _WAV_W]
+        ph = ww * tt + C[i, _WAV_PHI]
         lc += wA * math.sin(ph)
         rate = wA * ww * math.cos(ph)
     if wear:
-        wr = C[i, 38]
-        lc += C[i, 39] + wr * tt
+        wr = C[i, _WEAR_RATE]
+        lc += C[i, _WEAR_C] + wr * tt
         rate += wr
     d = l - lc
     if d > 0.0:
         sd = math.sqrt(d)
-        Fc = C[i, 26] * d * sd + C[i, 27] * math.sqrt(sd) * (v - rate)
+        Fc = C[i, _CZ] * d * sd + C[i, _CD] * math.sqrt(sd) * (v - rate)
         if Fc < 0.0:
             Fc = 0.0
     else:
         Fc = 0.0
-    e = math.exp(-v * v * C[i, 16])
-    s0 = C[i, 17]
-    dz = v - s0 * abs(v) * z / (C[i, 14] + C[i, 15] * e)
-    F = Sq * (P - P1) - (s0 * z + C[i, 18] * e * dz + C[i, 19] * v) - Fc + C[i, 31] \
-        - (C[i, 21] + C[i, 20] * l)
+    e = math.exp(-v * v * C[i, _IVS2])
+    s0 = C[i, _S0]
+    dz = v - s0 * abs(v) * z / (C[i, _FC] + C[i, _DF] * e)
+    F = Sq * (P - P1) - (s0 * z + C[i, _S1] * e * dz + C[i, _S2] * v) - Fc + C[i, _FG] \
+        - (C[i, _FRS0] + C[i, _KRS] * l)
     if l < 0.0:
-        Fst = -C[i, 22] * l - C[i, 23] * v
+        Fst = -C[i, _KST] * l - C[i, _CST] * v
         if Fst > 0.0:
             F += Fst
-    elif l > C[i, 24]:
-        Fst = C[i, 22] * (l - C[i, 24]) + C[i, 23] * v
+    elif l > C[i, _L]:
+        Fst = C[i, _KST] * (l - C[i, _L]) + C[i, _CST] * v
         if Fst > 0.0:
             F -= Fst
-    a = F * C[i, 13]
+    a = F * C[i, _IM]
     return dP, a, dz, Fc
 
 
@@ -131,7 +172,7 @@ def _rhs(C, i, tt, Sv, P, l, v, z, ripple, wav, wear):
 def _rk4_plant(X, C, i, t, h, nsub, Scmd, ripple, wav, wear):
     """``nsub`` RK4 steps of ``h`` for column ``i`` of ``X`` in place; True if finite."""
     x0 = X[0, i]; x1 = X[1, i]; x2 = X[2, i]; x3 = X[3, i]; x4 = X[4, i]; x5 = X[5, i]
-    itv = C[i, 0]; mt = C[i, 28]; its = C[i, 29]; gcos = C[i, 30]
+    itv = C[i, _ITV]; mt = C[i, _MT]; its = C[i, _ITS]; gcos = C[i, _GCOS]
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(nsub):
@@ -197,23 +238,23 @@ def rk4_batch(X, C, t, h, nsub, Scmd, ripple, wav, wear):
 @njit(cache=True, error_model="numpy")
 def contact_one(C, t, l, v, wav, wear):
     """Damped contact force (>= 0) [N] of plant 0 at position ``l`` [m], speed ``v`` [m/s]."""
-    lc = C[0, 25]
+    lc = C[0, _LSURF]
     rate = 0.0
     if wav:
-        wA = C[0, 35]
-        ww = C[0, 36]
-        ph = ww * t + C[0, 37]
+        wA = C[0, _WAV_A]
+        ww = C[0, _WAV_W]
+        ph = ww * t + C[0, _WAV_PHI]
         lc += wA * math.sin(ph)
         rate = wA * ww * math.cos(ph)
     if wear:
-        wr = C[0, 38]
-        lc += C[0, 39] + wr * t
+        wr = C[0, _WEAR_RATE]
+        lc += C[0, _WEAR_C] + wr * t
         rate += wr
     d = l - lc
     if d <= 0.0:
         return 0.0
     sd = math.sqrt(d)
-    Fc = C[0, 26] * d * sd + C[0, 27] * math.sqrt(sd) * (v - rate)
+    Fc = C[0, _CZ] * d * sd + C[0, _CD] * math.sqrt(sd) * (v - rate)
     return Fc if Fc > 0.0 else 0.0
 
 
