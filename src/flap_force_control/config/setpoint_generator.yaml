@@ -8,6 +8,7 @@ setpoint_generator:
     frame_id: "tool_contact"                  # (read only)
     diagnostics_period: 1.0                   # [s] range 0.05..60.0 (read only)
     mode: "step"                              # one of step|sine|ramp|path
+    wait_for_subscribers: 0                   # [-] range 0..1000 (read only)
     start_delay: 0.0                          # [s] range 0.0..3600.0
     filter_profiles: false
     step:

@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--path', default='', help='CNC path CSV (default: the sample blade section)')
     p.add_argument('--feed-override', type=float, default=1.0,
                    help='factor on the path feed (default %(default)s)')
+    p.add_argument('--start-delay', type=float, default=2.0,
+                   help='hold the path\'s first force this long before the path moves [s] '
+                        '(default %(default)s)')
     p.add_argument('--rate', type=float, default=None,
                    help='sensor and control rate [Hz] (default: the nodes\' defaults)')
     p.add_argument('--timeout', type=float, default=120.0,
@@ -86,8 +89,13 @@ class Monitor:
         self.metrics = {}
         self.errors = []
         self.setpoint = None   # the setpoint generator's force, from its /diagnostics [N]
+        self.controller_message = ''
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
+
+    def waiting_for_setpoint(self) -> bool:
+        """The controller has force samples and waits for the first setpoint."""
+        return self.controller.get('mode') == 'wait' and 'setpoint' in self.controller_message
 
     def _on_diag(self, msg):
         for st in msg.status:
@@ -105,6 +113,7 @@ class Monitor:
                     pass
             if name.startswith('controller'):
                 self.controller = values
+                self.controller_message = st.message
                 if st.level == b'\x02':
                     self.errors.append(st.message)
             if name.startswith('metrics'):
@@ -141,8 +150,14 @@ def main(argv=None) -> int:
         'plant_sim': [],
         'metrics': [],
         'controller': ['-p', f'controller_type:={args.controller}'],
+        # start_delay: the path's first force is held for a while before the path moves, so the
+        # soft-touch approach and ramp (and DDS discovery of the new publisher) are over by then.
         'setpoint_generator': ['-p', 'mode:=path', '-p', f'path_file:={path_file}',
-                               '-p', f'feed_override:={args.feed_override}'],
+                               '-p', f'feed_override:={args.feed_override}',
+                               '-p', f'start_delay:={args.start_delay}',
+                               # controller, plant_sim (curvature) and recorder: the path clock
+                               # starts when all three receive the setpoints
+                               '-p', 'wait_for_subscribers:=3'],
     }
     if args.rate:
         node_args['plant_sim'] += ['-p', f'sensor_rate:={args.rate}']
@@ -164,12 +179,42 @@ def main(argv=None) -> int:
     try:
         log(f'domain {domain}; output {out}; path {path_file.name}; controller {args.controller}')
         for name, pkg, exe in PROCESSES:
+            if name == 'setpoint_generator':
+                # The path starts when the setpoint does: wait until the loop is ready for it
+                # (the controller has force samples and waits for a setpoint), so the start-up
+                # of the processes is not part of the run.
+                deadline = time.monotonic() + 60.0
+                while time.monotonic() < deadline and not monitor.waiting_for_setpoint():
+                    executor.spin_once(timeout_sec=0.1)
+                    if any(p.poll() is not None for p in procs.values()):
+                        break
+                log(f'loop ready after {time.monotonic() - t_start:.1f} s; starting the path')
             logs[name] = open(out / f'{name}.log', 'w')
             cmd = [str(find_executable(pkg, exe)), '--ros-args',
                    *node_args[name], *_param_args(name, args.param)]
             procs[name] = subprocess.Popen(cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT)
             if name == 'recorder':
                 time.sleep(1.0)  # let it subscribe before the data starts
+        # The loop holds the path's first force (start_delay) while it approaches and ramps.
+        # A reliable subscriber that joins a running publisher can get its first samples only
+        # after the writer's next heartbeat (up to ~3 s with Fast DDS defaults), so rather than
+        # guess a delay: once the controller tracks the first setpoint, restart the path
+        # (setting `mode` restarts the profile; the generator's filter keeps its state).
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and monitor.controller.get('mode') != 'track':
+            executor.spin_once(timeout_sec=0.1)
+            if any(p.poll() is not None for p in procs.values()):
+                break
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+        client = AsyncParameterClient(monitor.node, 'setpoint_generator')
+        if client.wait_for_services(timeout_sec=10.0):
+            fut = client.set_parameters([Parameter('mode', value='path')])
+            t_end = time.monotonic() + 10.0
+            while not fut.done() and time.monotonic() < t_end:
+                executor.spin_once(timeout_sec=0.05)
+        monitor.path_complete = False
+        log(f'loop tracking after {time.monotonic() - t_start:.1f} s; path (re)started')
         last_report = 0.0
         while True:
             executor.spin_once(timeout_sec=0.1)

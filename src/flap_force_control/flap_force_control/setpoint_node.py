@@ -408,6 +408,8 @@ def _specs():
           read_only=True),
         S('mode', 'step', 'Setpoint profile; setting it (even to the same value) restarts the '
           'profile.', choices=MODES),
+        S('wait_for_subscribers', 0, 'Hold the profile at its start until force_setpoint has at '
+          'least this many matched subscribers (0: start at once).', '-', 0, 1000, read_only=True),
         S('start_delay', 0.0, 'Wait after a (re)start before the profile or the path begins.', 's',
           0.0, 3600.0),
         S('filter_profiles', False, 'Pass step, sine and ramp through the rate/acceleration-limited '
@@ -601,6 +603,7 @@ class SetpointGenerator(Node):
         self.pub = self.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
         self.create_subscription(JointState, 'joint_states', self._on_joints, 10)
+        self._waiting_for_subscribers = self.values['wait_for_subscribers'] > 0
         self.timer = self.create_timer(1.0 / self.values['rate'], self._tick)
         self.diag_timer = self.create_timer(self.values['diagnostics_period'], self._diagnostics)
         self.get_logger().info(
@@ -670,6 +673,13 @@ class SetpointGenerator(Node):
     # output ------------------------------------------------------------------------------------
     def _tick(self):
         now = self.get_clock().now()
+        if self._waiting_for_subscribers:
+            if self.pub.get_subscription_count() < self.values['wait_for_subscribers']:
+                self.runner.restart(now.nanoseconds * 1e-9)   # hold the profile at its start
+            else:
+                self._waiting_for_subscribers = False
+                self.get_logger().info(
+                    f'{self.pub.get_subscription_count()} subscriber(s) matched: profile starts')
         try:
             sample, _ = self.runner.step(now.nanoseconds * 1e-9)
             values = (float(sample.force), float(sample.force_rate), float(sample.force_accel))

@@ -1,0 +1,34 @@
+"""The main job end to end (shortened with a feed override): five processes, a bag, a report."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+import ros_helpers
+
+pytestmark = pytest.mark.ros
+
+
+def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
+    out = tmp_path / 'demo'
+    exe = ros_helpers.executable('flap_force_control', 'cell_demo')
+    proc = subprocess.run([str(exe), '--out', str(out), '--feed-override', '4',
+                           '--domain-id', str(domain_id), '--timeout', '90'],
+                          env=ros_helpers.ros_env(domain_id), capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['completed'] is True
+    assert summary['samples'] > 1000
+    # Stated bound for a 4x feed on a shared 2-core machine: typically 1-1.5 N (the 1x demo gives
+    # about 0.5 N); a process stalled by other load for a second costs a few N; a broken loop
+    # gives tens of N.
+    assert summary['mean_abs_error'] < 5.0, summary
+    for name in ('reference_force.png', 'error.png', 'valve_command.png', 'report.html'):
+        assert (out / name).stat().st_size > 1000, name
+    assert (out / 'bag' / 'metadata.yaml').is_file()
+    assert 'mean |e|' in proc.stdout and 'safe-state events' in proc.stdout
+    for log in out.glob('*.log'):
+        assert 'Traceback' not in log.read_text(), log.name
