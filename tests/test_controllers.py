@@ -392,3 +392,19 @@ def test_rate_filter_batch_and_validation():
         DirtyDerivative(-1.0)
     with pytest.raises(ValueError, match="dt"):
         make_controller("pid").update(1.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("zeta", [0.3, 0.8, 1.0, 1.5])
+@pytest.mark.parametrize("h", [1e-4, 1e-3, 3.7e-3])
+def test_second_order_discretisation_matches_matrix_exponential(zeta, h):
+    from scipy.linalg import expm
+
+    f = SecondOrderDifferentiator(40.0, zeta)
+    f._discretise(h)
+    wn = f.wn
+    m = np.zeros((3, 3))
+    m[:2, :2] = [[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]]
+    m[:2, 2] = [0.0, wn * wn]
+    em = expm(m * h)
+    np.testing.assert_allclose(f._ad, em[:2, :2], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(f._bd, em[:2, 2], rtol=1e-10, atol=1e-12)

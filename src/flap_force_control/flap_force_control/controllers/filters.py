@@ -12,8 +12,8 @@ Two filters, both vectorised over a batch of channels (arrays of shape (n,)):
 * :class:`SecondOrderDifferentiator` -- state-variable filter
   ``p'' = w_n^2 (x - p) - 2 zeta w_n p'``, ``w_n = 2 pi f_c``; it returns the low-passed value
   ``p`` and rate ``p'`` (roll-off 40 dB/decade on the rate's noise above ``f_c``). The
-  linear system is discretised exactly for a zero-order-held input (matrix exponential,
-  recomputed only when the period changes).
+  linear system is discretised exactly for a zero-order-held input (closed-form matrix
+  exponential, recomputed only when the period changes).
 
 The first sample initialises the state (value = sample, rate = 0), so there is no start-up
 spike. Use :func:`make_rate_filter` with a :class:`RateFilterConfig`.
@@ -21,6 +21,7 @@ spike. Use :func:`make_rate_filter` with a :class:`RateFilterConfig`.
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 
@@ -130,17 +131,27 @@ class SecondOrderDifferentiator(_RateFilter):
         super().__init__(n)
 
     def _discretise(self, dt: float) -> None:
-        from scipy.linalg import expm
+        """Exact ZOH discretisation in closed form (no scipy call, cheap for varying ``dt``).
 
+        For ``A = [[0, 1], [-w^2, -2 zeta w]]`` with eigenvalues ``sigma +- q``
+        (``sigma = -zeta w``, ``q = sqrt(sigma^2 - w^2)``, complex when underdamped):
+        ``exp(A h) = e^(sigma h) [cosh(q h) I + sinh(q h)/q (A - sigma I)]`` and
+        ``B_d = A^-1 (exp(A h) - I) B`` with ``B = [0, w^2]``.
+        """
         wn, z = self.wn, self.zeta
-        a = np.array([[0.0, 1.0], [-wn * wn, -2.0 * z * wn]])
-        b = np.array([[0.0], [wn * wn]])
-        m = np.zeros((3, 3))
-        m[:2, :2] = a
-        m[:2, 2:] = b
-        em = expm(m * dt)
-        self._ad = em[:2, :2].copy()
-        self._bd = em[:2, 2].copy()
+        sig = -z * wn
+        q = cmath.sqrt(sig * sig - wn * wn)
+        if abs(q * dt) < 1e-9:
+            ch, shq = 1.0, dt
+        else:
+            ch, shq = cmath.cosh(q * dt), cmath.sinh(q * dt) / q
+        e = math.exp(sig * dt)
+        a00 = (e * (ch - sig * shq)).real
+        a01 = (e * shq).real
+        a10 = (e * (-wn * wn) * shq).real
+        a11 = (e * (ch + (-2.0 * z * wn - sig) * shq)).real
+        self._ad = np.array([[a00, a01], [a10, a11]])
+        self._bd = np.array([-2.0 * z * wn * a01 - (a11 - 1.0), wn * wn * a01])
         self._dt = dt
 
     def update(self, x, dt: float):
