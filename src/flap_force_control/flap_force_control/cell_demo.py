@@ -285,9 +285,22 @@ def main(argv=None) -> int:
     for name, png in images.items():
         (out / (name if name.endswith('.png') else f'{name}.png')).write_bytes(png)
     (out / 'report.html').write_text(make_report([result], images))
-    m = result.metrics
-    faults = int(float(monitor.controller.get('fault_count', 'nan'))) \
-        if monitor.controller.get('fault_count', '').replace('.', '', 1).isdigit() else None
+    whole = result.metrics
+    # The polishing itself: the path segment(s) of the run (the start segment holds the path's
+    # first force while the loop approaches and ramps), analysed by the same code over that span.
+    path_segs = [sg for sg in result.to_dict()['segments'] if sg['kind'] == 'path']
+    m = whole
+    if path_segs:
+        t_a, t_b = path_segs[0]['t_start'], path_segs[-1]['t_end']
+        m = analyze_bag(bag, AnalysisOptions(start=t_a, end=t_b)).metrics
+    faults = None
+    try:
+        faults = int(float(monitor.controller.get('fault_count', '')))
+    except ValueError:
+        pass
+
+    def clean(d):
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
     summary = {
         'controller': args.controller,
         'path': str(path_file),
@@ -299,19 +312,20 @@ def main(argv=None) -> int:
         'chattering_tv': m.chattering_tv,
         'chattering_hf_rms': m.chattering_hf_rms,
         'saturation_fraction': m.saturation_fraction,
+        'whole_run': clean(whole.to_dict()),
         'safe_state_events': faults,
-        'fault_messages': sorted(set(monitor.errors)),
+        'fault_messages': sorted(set(monitor.errors)) if faults else [],
         'completed': status == 0,
         'bag': str(bag),
     }
-    (out / 'summary.json').write_text(json.dumps(
-        {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-         for k, v in summary.items()}, indent=2) + '\n')
+    (out / 'summary.json').write_text(json.dumps(clean(summary), indent=2) + '\n')
     print(format_table([result]))
     print()
     print(f'controller            {args.controller}')
-    print(f'path                  {path_file.name} ({m.duration_s:.1f} s, {m.samples} force samples)')
-    print(f'mean |e|              {m.mean_abs_error:.3f} N')
+    print(f'path                  {path_file.name} ({m.duration_s:.1f} s along the path, '
+          f'{m.samples} force samples)')
+    print(f'mean |e|              {m.mean_abs_error:.3f} N   (whole run incl. approach: '
+          f'{whole.mean_abs_error:.3f} N)')
     print(f'RMS error             {m.rms_error:.3f} N')
     print(f'max |e|               {m.max_abs_error:.3f} N')
     print(f'chattering            {m.chattering_tv:.1f} V/s total variation, '
