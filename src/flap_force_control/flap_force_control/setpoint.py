@@ -50,6 +50,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from flap_force_sim.contact import ContactModel
+from flap_force_sim.dataconfig import checked_kwargs, load_yaml_mapping
 
 from .path import MM, PolishPath, ProgressTracker
 
@@ -145,22 +146,12 @@ class _Config:
         ValueError
             Naming unknown keys, or the validation failure.
         """
-        if not isinstance(d, Mapping):
-            raise ValueError(f"{cls.__name__}: expected a mapping, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in d if k not in known)
-        if unknown:
-            raise ValueError(f"{cls.__name__}: unknown key(s) {', '.join(unknown)} "
-                             f"(known: {', '.join(sorted(known))})")
-        return cls(**dict(d))
+        return cls(**checked_kwargs(cls, d))
 
     @classmethod
     def from_yaml(cls, path):
         """Load from a YAML file holding a flat mapping of the fields (SI units)."""
-        import yaml
-
-        with open(path, "r", encoding="utf-8") as fh:
-            data = yaml.safe_load(fh) or {}
+        data = load_yaml_mapping(path)
         try:
             return cls.from_dict(data)
         except ValueError as exc:

@@ -48,6 +48,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from flap_force_sim import ros_common as rc
+from flap_force_sim.dataconfig import checked_kwargs, load_yaml_mapping
 from flap_force_sim.contact import ContactModel, ContactParams
 from flap_force_sim.ros_common import ParamSpec
 
@@ -129,22 +130,12 @@ class GeneratorConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> 'GeneratorConfig':
         """Build from a mapping; missing keys take defaults, unknown keys are refused by name."""
-        if not isinstance(d, Mapping):
-            raise ValueError(f'GeneratorConfig: expected a mapping, got {type(d).__name__}')
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in d if k not in known)
-        if unknown:
-            raise ValueError(f'GeneratorConfig: unknown key(s) {", ".join(unknown)} '
-                             f'(known: {", ".join(sorted(known))})')
-        return cls(**dict(d))
+        return cls(**checked_kwargs(cls, d))
 
     @classmethod
     def from_yaml(cls, path) -> 'GeneratorConfig':
         """Load from a YAML file holding a flat mapping of the fields (SI units)."""
-        import yaml
-
-        with open(path, encoding='utf-8') as fh:
-            data = yaml.safe_load(fh) or {}
+        data = load_yaml_mapping(path)
         try:
             return cls.from_dict(data)
         except ValueError as exc:

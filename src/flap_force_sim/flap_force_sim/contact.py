@@ -58,6 +58,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .dataconfig import checked_kwargs, load_yaml_mapping
+
 __all__ = [
     "ContactParams",
     "ContactModel",
@@ -226,14 +228,7 @@ class ContactParams:
         ValueError
             Naming any unknown key, or the validation failure.
         """
-        if not isinstance(d, Mapping):
-            raise ValueError(f"contact parameters must be a mapping, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in d if k not in known)
-        if unknown:
-            raise ValueError(f"unknown contact parameter(s): {', '.join(unknown)} "
-                             f"(known: {', '.join(sorted(known))})")
-        return cls(**dict(d))
+        return cls(**checked_kwargs(cls, d, "contact parameters"))
 
     @classmethod
     def from_yaml(cls, path) -> "ContactParams":
@@ -246,14 +241,7 @@ class ContactParams:
         path : str or path-like
             YAML file.
         """
-        import yaml
-
-        with open(path, "r", encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
-        if data is None:
-            data = {}
-        if isinstance(data, Mapping) and set(data) == {"contact"}:
-            data = data["contact"]
+        data = load_yaml_mapping(path, wrapper="contact")
         try:
             return cls.from_dict(data)
         except ValueError as exc:

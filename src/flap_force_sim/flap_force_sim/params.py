@@ -27,6 +27,7 @@ from numbers import Real
 from typing import Any, Mapping
 
 from .contact import ContactParams
+from .dataconfig import checked_kwargs, load_yaml_mapping
 
 __all__ = [
     "PlantParams",
@@ -258,13 +259,7 @@ class PlantParams:
         ValueError
             Naming any unknown key, or the validation failure.
         """
-        if not isinstance(d, Mapping):
-            raise ValueError(f"plant parameters must be a mapping, got {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in d if k not in known)
-        if unknown:
-            raise ValueError(f"unknown plant parameter(s): {', '.join(unknown)}")
-        kwargs = dict(d)
+        kwargs = checked_kwargs(cls, d, "plant parameters")
         c = kwargs.get("contact")
         if c is not None and not isinstance(c, ContactParams):
             kwargs["contact"] = ContactParams.from_dict(c)
@@ -292,14 +287,7 @@ class PlantParams:
         -------
         PlantParams
         """
-        import yaml
-
-        with open(path, "r", encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
-        if data is None:
-            data = {}
-        if isinstance(data, Mapping) and set(data) == {"plant"}:
-            data = data["plant"]
+        data = load_yaml_mapping(path, wrapper="plant")
         try:
             return cls.from_dict(data)
         except ValueError as exc:

@@ -10,7 +10,8 @@ second-order plant
 where ``x`` is the controlled output (the polishing force [N]) and ``u`` [V] is the valve
 effort measured from the valve's neutral voltage, before dead-band compensation. The error
 convention is the paper's, ``e = x - x_d``. Nothing in this subpackage imports ROS or the
-plant package: the pneumatic plant's coefficients enter only through :class:`NominalModel`.
+plant model (only the generic configuration loaders of ``flap_force_sim.dataconfig``): the pneumatic
+plant's coefficients enter only through :class:`NominalModel`.
 
 Every controller can run on one plant (scalar mode, ``batch=None``; inputs and outputs are
 Python floats) or on a batch of independent plants at once (``batch=n``; inputs broadcast to
@@ -27,6 +28,8 @@ from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 import numpy as np
+
+from flap_force_sim.dataconfig import checked_kwargs, load_yaml_mapping
 
 __all__ = [
     "ConfigMixin",
@@ -108,16 +111,8 @@ class ConfigMixin:
             return d
         if d is None:
             d = {}
-        if not isinstance(d, Mapping):
-            raise ValueError(f"{cls.__name__}: expected a mapping, got {type(d).__name__}")
-        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-        unknown = sorted(str(k) for k in d if k not in names)
-        if unknown:
-            raise ValueError(
-                f"{cls.__name__}: unknown key(s) {', '.join(unknown)}; "
-                f"known keys are {', '.join(sorted(names))}"
-            )
-        kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        kwargs = {k: (tuple(v) if isinstance(v, list) else v)
+                  for k, v in checked_kwargs(cls, d).items()}
         try:
             return cls(**kwargs)  # type: ignore[call-arg]
         except TypeError as exc:  # e.g. wrong value type inside validate
@@ -134,10 +129,7 @@ class ConfigMixin:
         section : str, optional
             Top-level key holding this configuration (e.g. ``"afsmc"`` in ``controller.yaml``).
         """
-        import yaml
-
-        with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh) or {}
+        data = load_yaml_mapping(path)
         if section is not None:
             if section not in data:
                 raise ValueError(f"{cls.__name__}: section {section!r} not found in {path}")
