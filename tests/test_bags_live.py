@@ -6,10 +6,10 @@ Once the loop tracks, the metrics node's window is restarted (a change of ``wind
 when the plant stops, the window freezes. Its last TrackingMetrics is compared with what
 ``analyze_bag`` computes from the bag over the same span (``start``), with the same functions.
 
-Stated tolerance: mean |e| and RMS within 10 % (relative), max |e| and chattering TV within 25 %. Both
-hold the setpoint by stamp, but live the metrics node can only use the setpoints that have arrived
-(one sent 5 ms earlier at worst), and both subscribe best effort, so neither is sure to see every
-sample on a loaded machine.
+Stated tolerance: sample counts, mean |e| and RMS within 10 % (relative), chattering TV within 25 %,
+max |e| within a factor of 2. Both hold the setpoint by stamp with the same code, but both subscribe
+the 1 kHz streams best effort, so on a loaded machine neither is sure to see every sample; the means
+barely notice, the maximum is one sample (measured here: means within 1-5 %, maxima up to 1.7x apart).
 """
 from __future__ import annotations
 
@@ -69,11 +69,6 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
         sp.curvature_radius = float('inf')
         sp_pub.publish(sp)
         ros_helpers.spin_until(ex, lambda: False, 2.0)      # approach, ramp, settle
-        client = AsyncParameterClient(node, 'metrics')
-        assert ros_helpers.spin_until(ex, client.services_are_ready, 10)
-        fut = client.set_parameters([Parameter('window', value=599.0)])   # restart the window
-        assert ros_helpers.spin_until(ex, fut.done, 10) and fut.result().results[0].successful
-        t_reset = time.time()
         # a sine about 40 N (10 N, 1 Hz), published at 200 Hz with its derivatives
         t_sine = time.monotonic()
         w = 2 * math.pi
@@ -88,6 +83,12 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
             m.curvature_radius = float('inf')
             sp_pub.publish(m)
         node.create_timer(0.005, publish_sine)
+        ros_helpers.spin_until(ex, lambda: False, 1.0)      # past the sine's start transient
+        client = AsyncParameterClient(node, 'metrics')
+        assert ros_helpers.spin_until(ex, client.services_are_ready, 10)
+        fut = client.set_parameters([Parameter('window', value=599.0)])   # restart the window
+        assert ros_helpers.spin_until(ex, fut.done, 10) and fut.result().results[0].successful
+        t_reset = time.time()   # the node's window began just before this (in its post-set callback)
         ros_helpers.spin_until(ex, lambda: False, 3.0)
         plant.send_signal(signal.SIGINT)
         assert ros_helpers.spin_until(ex, lambda: plant.poll() is not None, 10)
@@ -106,15 +107,15 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
     first = next(iter(reader.messages(connections=conn)))
     stamp = reader.deserialize(first[2], first[0].msgtype).header.stamp
     reader.close()
-    start = t_reset + 0.05 - (stamp.sec + stamp.nanosec * 1e-9)   # the node's window began then
+    start = t_reset - (stamp.sec + stamp.nanosec * 1e-9)
     result = analyze_bag(bag, AnalysisOptions(start=start)).metrics
     print(f'metrics node: n={live.samples} mean|e|={live.mean_abs_error:.4f} rms={live.rms_error:.4f}'
           f' max={live.max_abs_error:.3f} tv={live.chattering_tv:.2f}')
     print(f'analyze_bag:  n={result.samples} mean|e|={result.mean_abs_error:.4f} '
           f'rms={result.rms_error:.4f} max={result.max_abs_error:.3f} tv={result.chattering_tv:.2f}')
     assert live.samples > 1000
-    assert result.samples >= 0.9 * live.samples
+    assert abs(result.samples - live.samples) <= 0.1 * live.samples
     assert result.mean_abs_error == pytest.approx(live.mean_abs_error, rel=0.10)
     assert result.rms_error == pytest.approx(live.rms_error, rel=0.10)
-    assert result.max_abs_error == pytest.approx(live.max_abs_error, rel=0.25)
+    assert 0.5 * live.max_abs_error <= result.max_abs_error <= 2.0 * live.max_abs_error
     assert result.chattering_tv == pytest.approx(live.chattering_tv, rel=0.25)

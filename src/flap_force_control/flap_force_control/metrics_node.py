@@ -45,6 +45,15 @@ SPECS = [
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
 
+#: Setpoints: reliable and transient local like their publisher, but every one kept (depth 1 would
+#: drop one of two that arrive before the callback runs, and the hold by stamp would use an older one).
+SETPOINT_INPUT_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=200,
+                                reliability=QoSReliabilityPolicy.RELIABLE,
+                                durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+#: Longest a force sample waits for a setpoint stamped at or after it (source ``force``) [s].
+ALIGN_WAIT = 0.1
+
 #: Inputs: best effort like the sensor streams (matches their publishers), but a deep queue, because
 #: the metrics want every sample and may fall behind for a moment while computing a window.
 INPUT_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=500,
@@ -75,6 +84,7 @@ class MetricsNode(Node):
         self._last_sample_t = -math.inf
         self._setpoint = None
         self._sp_hist = collections.deque(maxlen=256)  # (stamp [s], force [N]) of recent setpoints
+        self._pending = collections.deque()  # force samples waiting for their setpoint (source force)
         self._command = (math.nan, False)
         self.last_result = None
         self.add_on_set_parameters_callback(self._on_set)
@@ -88,7 +98,7 @@ class MetricsNode(Node):
         else:
             self.create_subscription(WrenchStamped, 'force', self._on_force, INPUT_QOS)
             self.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint,
-                                     rc.SETPOINT_QOS)
+                                     SETPOINT_INPUT_QOS)
             self.create_subscription(ValveCommand, 'valve_command', self._on_command, INPUT_QOS)
         self.timer = self.create_timer(self.values['publish_period'], self._publish)
 
@@ -137,6 +147,8 @@ class MetricsNode(Node):
     def _on_setpoint(self, msg: ForceSetpoint):
         self._setpoint = msg.force
         self._sp_hist.append((rc.stamp_to_sec(msg.header.stamp), msg.force))
+        if self._pending:
+            self._flush(self._pending[-1][0])
 
     def _setpoint_at(self, t: float):
         """The latest setpoint stamped at or before ``t`` (zero-order hold by stamp, the same
@@ -160,7 +172,20 @@ class MetricsNode(Node):
         y = msg.wrench.force.z
         if t > self._last_sample_t and math.isfinite(y):
             self._last_sample_t = t
-            self.window.add(t, self._setpoint_at(t), y, u if math.isfinite(u) else None, limited)
+            self._pending.append((t, y, u if math.isfinite(u) else None, limited))
+            self._flush(t)
+
+    def _flush(self, t_newest: float) -> None:
+        """Add the pending force samples whose setpoint is known: a setpoint stamped at or after
+        them has arrived (so the hold by stamp is exact, as offline), or they are older than
+        ALIGN_WAIT (the setpoint stream paused: its latest value holds)."""
+        if not self._sp_hist:
+            return
+        latest_sp = self._sp_hist[-1][0]
+        while self._pending and (self._pending[0][0] <= latest_sp
+                                 or self._pending[0][0] < t_newest - ALIGN_WAIT):
+            t, y, u, limited = self._pending.popleft()
+            self.window.add(t, self._setpoint_at(t), y, u, limited)
 
     # output ----------------------------------------------------------------------------------
     def _publish(self):
