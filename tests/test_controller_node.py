@@ -244,3 +244,21 @@ def test_installed_executable_takes_params_file_and_parameter_services(domain_id
         node.destroy_node()
     assert proc.returncode == 0, out
     assert 'Traceback' not in out, out
+
+
+def test_every_gain_of_the_laws_is_a_parameter():
+    """Each field of the laws' configurations is a node parameter, except the documented ones:
+    ``smc.switching`` (set by controller_type) and ``afsmc.law`` (the paper's printed, divergent
+    signs are for offline demonstration only, never on the cell)."""
+    from dataclasses import fields
+
+    from flap_force_control.controller_node import _specs
+    from flap_force_control.controllers import (AFSMCConfig, DeadbandConfig, NominalModel,
+                                                PIDConfig, RateFilterConfig, SMCConfig)
+    names = {s.name for s in _specs()}
+    excluded = {'smc.switching', 'afsmc.law'}
+    for prefix, cls in (('pid.', PIDConfig), ('smc.', SMCConfig), ('afsmc.', AFSMCConfig),
+                        ('valve.', DeadbandConfig), ('rate_filter.', RateFilterConfig),
+                        ('nominal.', NominalModel)):
+        missing = {prefix + f.name for f in fields(cls)} - names - excluded
+        assert not missing, missing

@@ -29,6 +29,8 @@ controller:
       derivative_tau: 0.005                   # [s] range 1e-05..1.0
       anti_windup: "back_calculation"         # one of back_calculation|conditional|none
       tracking_gain: 20.0                     # [1/s] range 0.0..10000.0
+      effort_min: -.inf                       # [V] range -inf..10.0
+      effort_max: .inf                        # [V] range -10.0..inf
     smc:
       c1: 80.0                                # [1/s] range 0.01..10000.0
       k: 10000.0                              # [N/s^2] range 0.0..100000000.0
@@ -49,6 +51,7 @@ controller:
       r2: 43000.0                             # [1/(s^2 V^2)] range 0.0..10000000000.0
       g_min: 10000.0                          # [N/(s^2 V)] range 1e-09..1000000000.0
       dead_zone: 7.7                          # [N/s] range 0.0..10000000.0
+      adapt_limit: 300.0                      # [N/s] range 0.0..inf
       sigma: 0.0                              # [1/s] range 0.0..10000.0
       theta_f_bound: .inf                     # [N/s^2] range 0.0..inf
       inputs: "state"                         # one of state|error

@@ -102,6 +102,10 @@ def _specs():
           choices=('back_calculation', 'conditional', 'none')),
         S('pid.tracking_gain', pid.tracking_gain, 'PID back-calculation tracking gain.', '1/s', 0.0,
           1e4),
+        S('pid.effort_min', pid.effort_min, 'PID extra lower effort limit about the neutral voltage '
+          '(-inf: only the valve command limits).', 'V', -math.inf, 10.0, allow_inf=True),
+        S('pid.effort_max', pid.effort_max, 'PID extra upper effort limit (inf: none).', 'V', -10.0,
+          math.inf, allow_inf=True),
         S('smc.c1', smc.c1, 'SMC sliding-surface slope c1 (s = c1 e + de/dt).', '1/s', 0.01, 1e4),
         S('smc.k', smc.k, 'SMC switching gain k.', 'N/s^2', 0.0, 1e8),
         S('smc.tau', smc.tau, 'SMC exponential reaching-law rate tau.', '1/s', 0.0, 1e5),
@@ -125,6 +129,8 @@ def _specs():
         S('afsmc.g_min', af.g_min, 'Projection floor of every theta_g element (keeps g_hat > 0).',
           'N/(s^2 V)', 1e-9, 1e9),
         S('afsmc.dead_zone', af.dead_zone, 'No adaptation while |s| <= dead_zone.', 'N/s', 0.0, 1e7),
+        S('afsmc.adapt_limit', af.adapt_limit, 'No adaptation while |s| > adapt_limit (the reaching '
+          'phase of a large step; inf: always adapt).', 'N/s', 0.0, math.inf, allow_inf=True),
         S('afsmc.sigma', af.sigma, 'Sigma-modification leak towards the initial parameters.', '1/s',
           0.0, 1e4),
         S('afsmc.theta_f_bound', af.theta_f_bound, 'Box bound |theta_f - theta_f0| (inf: none).',
