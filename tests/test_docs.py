@@ -52,3 +52,15 @@ def test_readme_links_exist():
     assert links
     missing = [link for link in links if not (ROOT / link).exists()]
     assert not missing, missing
+
+
+def test_launch_file_compiles_and_names_installed_executables():
+    """ros2launch is not on PyPI, so the launch file cannot run here; it must at least be valid
+    Python and start only executables the packages install."""
+    src = (ROOT / 'src' / 'flap_force_control' / 'launch' / 'cell.launch.py').read_text()
+    compile(src, 'cell.launch.py', 'exec')
+    for pkg, exe in re.findall(r"package='(\w+)', executable='(\w+)'", src):
+        assert ros_helpers.executable(pkg, exe).exists(), (pkg, exe)
+    for cfg in re.findall(r"'config' / '(\w+\.yaml)'", src):
+        assert any((ROOT / 'src' / p / 'config' / cfg).is_file()
+                   for p in ('flap_force_sim', 'flap_force_control')), cfg
