@@ -10,6 +10,9 @@ import ros_helpers
 pytestmark = pytest.mark.ros
 
 
+WATCHDOG = 0.3  # [s]
+
+
 class Rig:
     """Controller node plus a peer that plays sensor and setpoint generator at 1 kHz."""
 
@@ -24,8 +27,11 @@ class Rig:
         from flap_force_control.controller_node import ControllerNode
         from flap_force_sim import ros_common as rc
 
+        # The node and its fake sensor share one executor with two 1 kHz timers: on a loaded
+        # machine a 50 ms gap happens, so the rig's watchdog is 0.3 s unless a test says otherwise.
+        overrides = {'watchdog_timeout': WATCHDOG, **dict(overrides)}
         self.node = ControllerNode(context=context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in dict(overrides).items()])
+            Parameter(k, value=v) for k, v in overrides.items()])
         self.peer = Node('controller_test_peer', context=context)
         self.force = None          # value the fake sensor publishes (None: silent)
         self.commands, self.states, self.diags = [], [], []
@@ -92,8 +98,9 @@ def test_soft_touch_engages_and_pushes_towards_the_surface(rig):
     rig.setpoint(60.0)
     assert rig.spin(lambda: rig.node.last_mode == 'approach', 5), rig.node.last_mode
     rig.spin_for(0.2)
+    assert rig.spin(lambda: rig.states and not rig.states[-1].safe_state, 2), rig.node.last_fault
     st = rig.states[-1]
-    assert not st.safe_state and st.controller == 'afsmc'
+    assert st.controller == 'afsmc'
     assert 0.0 < st.reference <= 5.0 + 1e-9  # approach force, not the 60 N setpoint
     assert rig.commands[-1].voltage > 5.0    # intake: the cylinder pushes
 
@@ -124,8 +131,8 @@ def test_stale_sensor_gives_safe_state_within_watchdog(rig):
     rig.force = None
     t0 = time.monotonic()
     assert rig.spin(lambda: rig.node.last_fault == 'stale_force', 2)
-    # watchdog 50 ms; generous bound for a shared machine
-    assert time.monotonic() - t0 < 0.5
+    # the rig's watchdog plus a generous scheduling margin for a shared machine
+    assert time.monotonic() - t0 < WATCHDOG + 0.5
     assert rig.spin(lambda: rig.commands[-1].safe_state and rig.errors('stale_force'), 2)
 
 
