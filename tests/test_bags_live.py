@@ -7,9 +7,12 @@ when the plant stops, the window freezes. Its last TrackingMetrics is compared w
 ``analyze_bag`` computes from the bag over the same span (``start``), with the same functions.
 
 Stated tolerance: sample counts, mean |e| and RMS within 10 % (relative), chattering TV within 25 %,
-max |e| within a factor of 2. Both hold the setpoint by stamp with the same code, but both subscribe
-the 1 kHz streams best effort, so on a loaded machine neither is sure to see every sample; the means
-barely notice, the maximum is one sample (measured here: means within 1-5 %, maxima up to 1.7x apart).
+max |e| within a factor of 2. Both hold the setpoint by stamp and take the chattering from the valve
+commands on their own stamps, with the same code, but both subscribe the 1 kHz streams best effort, so
+on a loaded machine neither is sure to see every sample; the means barely notice, the maximum is one
+sample, and each dropped command lowers the total variation a little (measured here: means within
+1-5 %, maxima up to 1.7x apart; before the metrics node took the commands on their own stamps, a run
+under a CPU hog gave TV 6.7 against the bag's 8.5 V/s).
 """
 from __future__ import annotations
 

@@ -90,6 +90,86 @@ def test_metrics_match_core_and_warn(setup):
     assert ok and ok[-1].level == b'\x00', ok[-1] if ok else got['diag']
 
 
+def _stamp(m, t):
+    m.header.stamp.sec = int(t)
+    m.header.stamp.nanosec = int(round((t - int(t)) * 1e9))
+    return m
+
+
+def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_context):
+    """source = force: errors from force with the setpoint held by stamp; chattering and
+    saturation from every valve command on its own stamps (as analyze_bag), not the command
+    sampled at the force stamps, which would skip commands and bias the total variation."""
+    from flap_force_msgs.msg import ForceSetpoint, ValveCommand
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from flap_force_control.metrics import combine_metrics, tracking_metrics
+    from flap_force_control.metrics_node import MetricsNode
+    from flap_force_sim import ros_common as rc
+
+    node = MetricsNode(context=ros_context, parameter_overrides=[
+        Parameter('source', value='force'), Parameter('window', value=10.0),
+        Parameter('publish_period', value=0.05)])
+    peer = Node('metrics_force_peer', context=ros_context)
+    sp_pub = peer.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
+    f_pub = peer.create_publisher(WrenchStamped, 'force', rc.SENSOR_QOS)
+    c_pub = peer.create_publisher(ValveCommand, 'valve_command', rc.SENSOR_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(peer)
+    try:
+        assert ros_helpers.spin_until(ex, lambda: f_pub.get_subscription_count() > 0
+                                      and c_pub.get_subscription_count() > 0
+                                      and sp_pub.get_subscription_count() > 0, 5)
+        # setpoints 60 N stamped at 99.0 s, 40 N from 100.1 s; the one at 101 s covers every
+        # force stamp, so each force sample is added as it arrives (the hold by stamp is known)
+        for ts, f in ((99.0, 60.0), (100.1, 40.0), (101.0, 40.0)):
+            m = _stamp(ForceSetpoint(), ts)
+            m.force = f
+            sp_pub.publish(m)
+            assert ros_helpers.spin_until(ex, lambda: node._sp_hist and node._sp_hist[-1][0] == ts, 5)
+        # commands at 1.5 kHz, a 5 Hz sine with 0.2 V alternating on it: their total variation
+        # is far above that of the command held at the 1 kHz force stamps
+        tc = 100.0 + np.arange(300) / 1500.0
+        u = 5.0 + np.sin(2 * np.pi * 5 * tc) + 0.2 * (np.arange(300) % 2)
+        lim = np.arange(300) < 30
+        for k in range(tc.size):
+            c = _stamp(ValveCommand(), tc[k])
+            c.voltage, c.limited = float(u[k]), bool(lim[k])
+            for _ in range(10):
+                c_pub.publish(c)
+                if ros_helpers.spin_until(ex, lambda: len(node.command_window) == k + 1, 0.5):
+                    break
+            assert len(node.command_window) == k + 1, k
+        tf = 100.0 + np.arange(200) * 1e-3
+        y = 55.0 + np.cos(2 * np.pi * 3 * tf)
+        for k in range(tf.size):
+            w = _stamp(WrenchStamped(), tf[k])
+            w.wrench.force.z = float(y[k])
+            assert _deliver(ex, f_pub, node, w, k + 1), k
+        assert ros_helpers.spin_until(ex, lambda: node.last_result is not None
+                                      and node.last_result.samples == tf.size, 10)
+        r = np.where(tf < 100.1, 60.0, 40.0)
+        expected = combine_metrics(tracking_metrics(tf, r, y),
+                                   tracking_metrics(tc, np.zeros_like(tc), np.zeros_like(tc), u, lim))
+        res = node.last_result
+        for name in ('samples', 'mean_abs_error', 'rms_error', 'max_abs_error', 'chattering_tv',
+                     'chattering_hf_rms', 'saturation_fraction'):
+            # rtol 1e-6: the stamps carry whole nanoseconds, so durations differ by < 1 ns
+            np.testing.assert_allclose(getattr(res, name), getattr(expected, name), rtol=1e-6,
+                                       err_msg=name)
+        np.testing.assert_allclose(res.saturation_fraction, 0.1, rtol=1e-12)
+        held = u[np.searchsorted(tc, tf, side='right') - 1]  # the latest command at each force stamp
+        assert res.chattering_tv > 1.5 * tracking_metrics(tf, r, y, held).chattering_tv
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+
+
 def test_threshold_warns_and_safe_state_is_counted(setup):
     from rclpy.parameter import Parameter
 

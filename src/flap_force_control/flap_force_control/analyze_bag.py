@@ -47,7 +47,8 @@ import numpy as np
 
 from flap_force_control.bagio import (CONTRACT_TYPES, BagError, find_topic, make_typestore,
                                       open_reader)
-from flap_force_control.metrics import MetricsAccumulator, TrackingMetricsResult, align_by_time
+from flap_force_control.metrics import (MetricsAccumulator, TrackingMetricsResult, align_by_time,
+                                       combine_metrics)
 
 __all__ = ['AnalysisOptions', 'BagAnalysis', 'analyze_bag', 'main']
 
@@ -175,20 +176,8 @@ def _clean(d: dict) -> dict:
     return out
 
 
-def _combine(err: TrackingMetricsResult, cmd: Optional[TrackingMetricsResult]) -> TrackingMetricsResult:
-    """Error figures from ``err`` and chattering/saturation from ``cmd``."""
-    nan = float('nan')
-    return TrackingMetricsResult(
-        duration_s=err.duration_s, samples=err.samples, mean_abs_error=err.mean_abs_error,
-        mean_abs_error_settled=err.mean_abs_error_settled, rms_error=err.rms_error,
-        max_abs_error=err.max_abs_error,
-        chattering_tv=cmd.chattering_tv if cmd else nan,
-        chattering_hf_rms=cmd.chattering_hf_rms if cmd else nan,
-        saturation_fraction=cmd.saturation_fraction if cmd else nan)
-
-
 def _segment_dict(s: Segment) -> dict:
-    res = _combine(s.errors.result(), s.command.result() if s.command and s.command.samples else None)
+    res = combine_metrics(s.errors.result(), s.command.result() if s.command and s.command.samples else None)
     d = {'index': s.index, 'kind': s.kind, 't_start': s.t_start, 't_end': s.t_end,
          'reference': s.reference, 'arc_length_start': s.arc_length_start,
          'arc_length_end': s.arc_length_end}
@@ -534,7 +523,7 @@ def analyze_bag(path, options: AnalysisOptions = AnalysisOptions(), typestore=No
     }
     series.update({k: np.asarray(v, float) for k, v in ser_cs.items()})
     used = {k: v for k, v in names.items() if v}
-    return BagAnalysis(path=str(path), metrics=_combine(acc.result(), cmd_res), segments=segments,
+    return BagAnalysis(path=str(path), metrics=combine_metrics(acc.result(), cmd_res), segments=segments,
                        controller=controller, topics={v: types.get(v, '') for v in used.values()},
                        skipped_out_of_order=skipped, skipped_non_finite=non_finite,
                        series=series)

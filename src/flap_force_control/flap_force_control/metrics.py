@@ -50,6 +50,7 @@ __all__ = [
     'MetricsAccumulator',
     'WindowedMetrics',
     'align_by_time',
+    'combine_metrics',
     'preload',
 ]
 
@@ -123,6 +124,38 @@ class TrackingMetricsResult:
     def to_dict(self) -> dict:
         """Plain ``dict`` of the fields (floats and one int), e.g. for JSON output."""
         return asdict(self)
+
+
+def combine_metrics(errors: 'TrackingMetricsResult',
+                    command: Optional['TrackingMetricsResult']) -> 'TrackingMetricsResult':
+    """Error figures from ``errors`` and chattering/saturation from ``command``.
+
+    For streams on different time bases: the error figures come from force samples with the
+    setpoint held onto their stamps, the chattering and saturation from the valve commands on
+    their own stamps (sampling the command at the force stamps would skip commands and bias
+    the total variation low). ``analyze_bag`` and the ``metrics`` node (``source`` = ``force``)
+    both combine this way.
+
+    Parameters
+    ----------
+    errors : TrackingMetricsResult
+        Metrics of the force/setpoint samples (their command figures are ignored).
+    command : TrackingMetricsResult or None
+        Metrics of the command samples (their error figures are ignored); None: no command,
+        so chattering and saturation are NaN.
+
+    Returns
+    -------
+    TrackingMetricsResult
+    """
+    nan = float('nan')
+    return TrackingMetricsResult(
+        duration_s=errors.duration_s, samples=errors.samples, mean_abs_error=errors.mean_abs_error,
+        mean_abs_error_settled=errors.mean_abs_error_settled, rms_error=errors.rms_error,
+        max_abs_error=errors.max_abs_error,
+        chattering_tv=command.chattering_tv if command else nan,
+        chattering_hf_rms=command.chattering_hf_rms if command else nan,
+        saturation_fraction=command.saturation_fraction if command else nan)
 
 
 # --------------------------------------------------------------------------------------

@@ -6,8 +6,10 @@ A thin wrapper over :class:`flap_force_control.metrics.WindowedMetrics`, the sam
 Samples come from ``controller_state`` (reference, measured force, command before and after limiting, one
 sample per control period) when ``source`` is ``controller_state`` (default). With ``source`` = ``force``
 they come from the ``force`` stream, with ``force_setpoint`` held onto each force stamp (the latest
-setpoint stamped at or before it, as ``analyze_bag`` aligns them) and the latest ``valve_command``: use
-this with a controller that publishes no state, or to compare with a recorded bag.
+setpoint stamped at or before it, as ``analyze_bag`` aligns them), and chattering and saturation from
+``valve_command`` on its own stamps (a second window of the same length, combined with
+:func:`~flap_force_control.metrics.combine_metrics` exactly as ``analyze_bag`` does): use this with a
+controller that publishes no state, or to compare with a recorded bag.
 """
 from __future__ import annotations
 
@@ -24,10 +26,12 @@ from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReli
 from flap_force_sim import ros_common as rc
 from flap_force_sim.ros_common import ParamSpec
 
-from .metrics import WindowedMetrics
+from .metrics import WindowedMetrics, combine_metrics
 
 SPECS = [
-    ParamSpec('source', 'controller_state', 'Where samples come from.', choices=(
+    ParamSpec('source', 'controller_state', 'Where samples come from: controller_state (one per '
+              'control period) or force (force stamps with the setpoint held by stamp; chattering '
+              'from valve_command on its own stamps, as analyze_bag).', choices=(
         'controller_state', 'force'), read_only=True),
     ParamSpec('window', 2.0, 'Length of the sliding window.', 's', 0.05, 600.0),
     ParamSpec('publish_period', 0.5, 'Period of the metrics and /diagnostics output.', 's', 0.01, 60.0),
@@ -79,13 +83,15 @@ class MetricsNode(Node):
         if reason:
             raise ValueError(reason)
         self.window = self._make_window(self.values)
+        # source force: the valve commands on their own stamps (chattering, saturation)
+        self.command_window = self._make_window(self.values)
+        self._last_command_t = -math.inf
         self.safe_state_events = 0
         self._in_safe_state = False
         self._last_sample_t = -math.inf
         self._setpoint = None
         self._sp_hist = collections.deque(maxlen=256)  # (stamp [s], force [N]) of recent setpoints
         self._pending = collections.deque()  # force samples waiting for their setpoint (source force)
-        self._command = (math.nan, False)
         self.last_result = None
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
@@ -125,6 +131,7 @@ class MetricsNode(Node):
         self.values.update(changed)
         if (self.values['window'], self.values['hf_cutoff']) != (old['window'], old['hf_cutoff']):
             self.window = self._make_window(self.values)
+            self.command_window = self._make_window(self.values)
         if self.values['publish_period'] != old['publish_period']:
             self.timer.cancel()
             self.destroy_timer(self.timer)
@@ -159,7 +166,10 @@ class MetricsNode(Node):
         return self._sp_hist[0][1]
 
     def _on_command(self, msg: ValveCommand):
-        self._command = (msg.voltage, msg.limited)
+        t = rc.stamp_to_sec(msg.header.stamp)
+        if t > self._last_command_t and math.isfinite(msg.voltage):
+            self._last_command_t = t
+            self.command_window.add(t, 0.0, 0.0, msg.voltage, msg.limited)
         if msg.safe_state and not self._in_safe_state:
             self.safe_state_events += 1
         self._in_safe_state = msg.safe_state
@@ -167,12 +177,11 @@ class MetricsNode(Node):
     def _on_force(self, msg: WrenchStamped):
         if self._setpoint is None:
             return
-        u, limited = self._command
         t = rc.stamp_to_sec(msg.header.stamp)
         y = msg.wrench.force.z
         if t > self._last_sample_t and math.isfinite(y):
             self._last_sample_t = t
-            self._pending.append((t, y, u if math.isfinite(u) else None, limited))
+            self._pending.append((t, y))
             self._flush(t)
 
     def _flush(self, t_newest: float) -> None:
@@ -184,12 +193,22 @@ class MetricsNode(Node):
         latest_sp = self._sp_hist[-1][0]
         while self._pending and (self._pending[0][0] <= latest_sp
                                  or self._pending[0][0] < t_newest - ALIGN_WAIT):
-            t, y, u, limited = self._pending.popleft()
-            self.window.add(t, self._setpoint_at(t), y, u, limited)
+            t, y = self._pending.popleft()
+            self.window.add(t, self._setpoint_at(t), y)
 
     # output ----------------------------------------------------------------------------------
+    def _result(self):
+        """The window's metrics, or None below ``min_samples``. With ``source`` = ``force`` the
+        chattering and saturation come from the command window (its own stamps), as offline."""
+        if len(self.window) < self.values['min_samples']:
+            return None
+        res = self.window.compute()
+        if self.values['source'] == 'force':
+            res = combine_metrics(res, self.command_window.compute() if len(self.command_window) else None)
+        return res
+
     def _publish(self):
-        res = self.window.compute() if len(self.window) >= self.values['min_samples'] else None
+        res = self._result()
         self.last_result = res
         values = {'samples': 0 if res is None else res.samples,
                   'safe_state_events': self.safe_state_events, 'source': self.values['source']}
