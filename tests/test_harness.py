@@ -88,6 +88,28 @@ def test_paper_ranking_on_a_fixed_seed():
             assert e["afsmc"] <= 3.0 * 0.6, (name, e)
 
 
+def test_low_chattering_afsmc_gains_trade_accuracy_for_valve_activity():
+    """The documented trade-off (docs/controllers.md): ``k = 0, r2 = 1e4`` brings AFSMC's total
+    variation on the sine to or below SMC sat's and half of SMC sgn's, while AFSMC keeps its
+    10 % lead over SMC sgn; the default gains are more accurate and chatter more."""
+    exp = replace(SINE, duration=2.0)
+
+    def run(row, cfg):
+        m = run_controller(rp._law(row), cfg, None, exp, seed=0, deadband=rp.DEADBAND,
+                           rate_filter=rp.RATE_FILTER).metrics(0)
+        return m.mean_abs_error, m.chattering_tv
+
+    smooth = rp.GAINS["afsmc"].replace(k=0.0, r2=1.0e4)
+    e_def, tv_def = run("afsmc", rp.GAINS["afsmc"])
+    e_sm, tv_sm = run("afsmc", smooth)
+    e_sat, tv_sat = run("smc_sat", rp.GAINS["smc_sat"])
+    e_sgn, tv_sgn = run("smc_sgn", rp.GAINS["smc_sgn"])
+    figures = dict(default=(e_def, tv_def), smooth=(e_sm, tv_sm), sat=(e_sat, tv_sat), sgn=(e_sgn, tv_sgn))
+    assert tv_sm <= tv_sat and tv_sm <= 0.5 * tv_sgn, figures
+    assert e_sgn > 1.1 * e_sm, figures
+    assert e_def < e_sm and tv_def > tv_sm, figures
+
+
 def test_perturbed_plants_stay_within_spread():
     plants, f = rp.perturbed_plants(50, seed=1)
     assert len(plants) == 50 and f.shape == (50, len(rp.PERTURBED))
