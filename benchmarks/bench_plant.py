@@ -70,8 +70,9 @@ def monte_carlo(n: int, seed: int = 1) -> list[PlantParams]:
     return out
 
 
-def run_rk4(plist, T, dt_sim=5e-5, fast=True, backend="python"):
-    """Fixed-step RK4 through PneumaticPlant.step; returns (wall s, forces (steps, n))."""
+def run_rk4(plist, T, dt_sim=5e-5, fast=True, backend="python", sensor=False):
+    """Fixed-step RK4 through PneumaticPlant.step; returns (wall s, forces (steps, n)):
+    the contact force at the end of each period, or with ``sensor`` the force-sensor sample."""
     plant = PneumaticPlant(plist, dt_sim=dt_sim, fast_path=fast, backend=backend)
     plant.reset(force=F0)
     steps = int(round(T / DT))
@@ -79,8 +80,19 @@ def run_rk4(plist, T, dt_sim=5e-5, fast=True, backend="python"):
     t0, c0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         plant.step(profile(k), DT)
-        F[k] = plant.true_force
+        F[k] = plant.measure().force if sensor else plant.true_force
     return (time.perf_counter() - t0, time.process_time() - c0), F
+
+
+def run_profile(plist, T, dt_sim=5e-5):
+    """The whole command profile in one ``PneumaticPlant.run_profile`` call (numba, one plant);
+    returns (wall s, force-sensor samples (steps, 1)), one sample per period at 1 kHz."""
+    plant = PneumaticPlant(plist, dt_sim=dt_sim, backend="numba")
+    plant.reset(force=F0)
+    u = np.array([profile(k) for k in range(int(round(T / DT)))])
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = plant.run_profile(u, DT)
+    return (time.perf_counter() - t0, time.process_time() - c0), out.force
 
 
 def run_ivp(plist, T, method="RK45", rtol=1e-6):
@@ -115,6 +127,11 @@ def compile_times():
                                capture_output=True, text=True)
             out.append(float(r.stdout.split()[-1]))
     return tuple(out)
+
+
+def _times(ratio: float) -> str:
+    """'4.3x', '29x', '133x': how many times a goal is missed."""
+    return f"{ratio:.1f}x" if ratio < 10 else f"{ratio:.0f}x"
 
 
 def best(fn, repeat):
@@ -163,6 +180,10 @@ def main(argv=None):
          lambda T: run_ivp(plants[1], T, "LSODA")),
         ("RK4 numba, dt_sim 50 us", 1, T1, lambda T: numba(1, T, 5e-5)),
         ("RK4 numba, dt_sim 500 us", 1, T1, lambda T: numba(1, T, 5e-4)),
+        ("RK4 numba run_profile (one call), dt_sim 50 us", 1, T1,
+         lambda T: run_profile(plants[1], T, 5e-5)),
+        ("RK4 numba run_profile (one call), dt_sim 500 us", 1, T1,
+         lambda T: run_profile(plants[1], T, 5e-4)),
         ("RK4 batch, dt_sim 50 us (default)", 100, T100, lambda T: run_rk4(plants[100], T)),
         ("RK4 batch, dt_sim 500 us", 100, T100, lambda T: run_rk4(plants[100], T, 5e-4)),
         ("RK4 numba batch, dt_sim 50 us", 100, T100, lambda T: numba(100, T, 5e-5)),
@@ -181,9 +202,13 @@ def main(argv=None):
     refs = {}
     for label, n, T, fn in cases:
         wall, cpu, F = best(lambda: fn(T), rep)
-        key = (n, round(T, 9))
+        # run_profile returns sensor samples: its reference is the sensor trace of the
+        # reference run (the contact force through the sensor filter, noise-free here)
+        sensor = "run_profile" in label
+        key = (n, round(T, 9), sensor)
         if key not in refs:
-            refs[key] = ref_forces(n, T)
+            refs[key] = (run_rk4(plants[1], T, dt_sim=DT_REF, sensor=True)[1] if sensor
+                         else ref_forces(n, T))
         R = refs[key]
         m = R.shape[1]
         err = float(np.max(np.abs(F[:, :m] - R)))
@@ -213,13 +238,13 @@ def main(argv=None):
               and (("numba" in r[0]) == (backend == "numba"))]
         if not rk:
             continue
-        single = next(r[4] for r in rk if r[1] == 1)
+        single = max(r[4] for r in rk if r[1] == 1)   # per-period step() or one run_profile call
         batch = max(r[5] for r in rk if r[1] > 1)
         err = max(r[6] for r in rk)
         print(f"# goals, {backend} at dt_sim {tag}: one plant >= 1000x real time: {single:.3g}x "
-              f"({'met' if single >= 1000 else f'missed by {1000 / single:.0f}x'}); "
+              f"({'met' if single >= 1000 else f'missed by {_times(1000 / single)}'}); "
               f"batched >= 1e4 plant-s/s: {batch:.3g} "
-              f"({'met' if batch >= 1e4 else f'missed by {1e4 / batch:.0f}x'}); "
+              f"({'met' if batch >= 1e4 else f'missed by {_times(1e4 / batch)}'}); "
               f"max force error {err:.2e} N ({'met' if err <= 0.01 else 'missed'}, goal 0.01 N)")
 
 

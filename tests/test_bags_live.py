@@ -92,7 +92,12 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
         fut = client.set_parameters([Parameter('window', value=599.0)])   # restart the window
         assert ros_helpers.spin_until(ex, fut.done, 10) and fut.result().results[0].successful
         t_reset = time.time()   # the node's window began just before this (in its post-set callback)
-        ros_helpers.spin_until(ex, lambda: False, 3.0)
+
+        def window_full():  # at least 3 s and 1500 samples since the reset (a loaded machine drops some)
+            return time.time() > t_reset + 3.0 and any(
+                m.samples >= 1500 and m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_reset + 0.5
+                for m in got[-3:])
+        assert ros_helpers.spin_until(ex, window_full, 30), [m.samples for m in got[-5:]]
         plant.send_signal(signal.SIGINT)
         assert ros_helpers.spin_until(ex, lambda: plant.poll() is not None, 10)
         n = len(got)

@@ -166,3 +166,60 @@ def test_kernel_column_constants_follow_the_field_list():
     for j, name in enumerate(nb.FIELDS):
         assert getattr(nb, "_" + name.upper()) == j, name
         np.testing.assert_array_equal(C[:, j], getattr(plant._c, name))
+
+
+@pytest.mark.parametrize("backend", ["numba", "python"])
+@pytest.mark.parametrize("rate, dt", [(1000.0, 1e-3), (2500.0, 1e-3), (1000.0, 4e-4), (300.0, 1e-3)])
+def test_run_profile_equals_the_step_loop_to_the_bit(backend, rate, dt):
+    """run_profile plays the profile as repeated step(): the same sample instants (also when
+    the sensor rate and the period do not divide), the same noise draws (force and pressure),
+    the same final state; through contact loss (the full-exhaust part of the command)."""
+    p = PlantParams().replace(sensor_rate=rate, pressure_noise_rms=200.0, **SPRING)
+    steps = int(round(0.25 / dt))
+    u = np.array([command(int(k * dt / 1e-3)) for k in range(steps)])
+    loop = PneumaticPlant(p, seed=3, backend=backend)
+    k0 = loop._k
+    ts, held = [], []  # every sample instant; (index of the sample held after a period, force, pressure)
+    for j in range(steps):
+        k_prev = loop._k
+        loop.step(u[j], dt)
+        ts.extend(kk / rate for kk in range(k_prev, loop._k))
+        if loop._k != k_prev:
+            m = loop.measure()
+            held.append((loop._k - 1 - k0, m.force[0], m.pressure[0]))
+    prof = PneumaticPlant(p, seed=3, backend=backend)
+    out = prof.run_profile(u, dt)
+    assert out.force.shape == (len(ts), 1) and out.pressure.shape == (len(ts), 1)
+    assert len(ts) > 60
+    np.testing.assert_array_equal(out.time, ts)
+    idx = [h[0] for h in held]
+    np.testing.assert_array_equal(out.force[idx, 0], [h[1] for h in held])
+    np.testing.assert_array_equal(out.pressure[idx, 0], [h[2] for h in held])
+    np.testing.assert_array_equal(prof.state, loop.state)
+    assert prof.time == loop.time
+    np.testing.assert_array_equal(prof.measure().force, loop.measure().force)
+    # the generators are in the same place: the next draws agree
+    prof.step(5.0, dt)
+    loop.step(5.0, dt)
+    np.testing.assert_array_equal(prof.measure().force, loop.measure().force)
+
+
+def test_run_profile_batch_and_bad_input():
+    plants = [PlantParams(), PlantParams().replace(p_supply=5.0e5)]
+    a = PneumaticPlant(plants, seed=1, backend="numba")
+    b = PneumaticPlant(plants, seed=1, backend="numba")
+    u = np.column_stack([np.full(50, 6.0), np.full(50, 7.0)])
+    out = a.run_profile(u, 1e-3)
+    for j in range(50):
+        b.step(u[j], 1e-3)
+    assert out.force.shape == (50, 2)
+    np.testing.assert_array_equal(out.force[-1], b.measure().force)
+    with pytest.raises(ValueError, match=r"shape \(K,\) or \(K, 2\)"):
+        a.run_profile(np.ones(5), 1e-3)
+    one = PneumaticPlant(PlantParams(), backend="numba")
+    bad = np.ones(10)
+    bad[7] = np.nan
+    with pytest.raises(ValueError, match="period 7"):
+        one.run_profile(bad, 1e-3)
+    with pytest.raises(ValueError, match="dt"):
+        one.run_profile(np.ones(3), 0.0)

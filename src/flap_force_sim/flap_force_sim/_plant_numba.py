@@ -27,7 +27,7 @@ from numba import njit
 
 from .flow import R_LAMINAR
 
-__all__ = ["FIELDS", "pack", "rk4_one", "rk4_batch", "contact_one", "warm_up"]
+__all__ = ["FIELDS", "pack", "rk4_one", "rk4_batch", "run_profile_one", "contact_one", "warm_up"]
 
 #: Names of the coefficient columns of ``C`` (attributes of ``plant._Coeffs``), in order.
 FIELDS = ("itv", "dsq", "xi1", "xi2", "rc", "ik", "lam_slope", "npSq", "nRT", "Sq", "Vw",
@@ -236,6 +236,59 @@ def rk4_batch(X, C, t, h, nsub, Scmd, ripple, wav, wear):
 
 
 @njit(cache=True, error_model="numpy")
+def run_profile_one(X, C, t, k, fs, dt, Scmd, dt_sim, lam_static, sig_over_fc0, a_bound0,
+                    stable_step, max_substeps, ripple, wav, wear, out_t, out_f, out_p):
+    """Plant 0 of ``X`` through a whole command profile, as repeated ``PneumaticPlant.step``.
+
+    Period ``j`` holds the valve-area command ``Scmd[j]`` [m^2] for ``dt`` [s]; the
+    interval is cut at every sensor instant ``k / fs`` [s] within it, where the sensor-filter
+    state (``X[5]``, force [N]) and the chamber pressure (``X[1]``, [Pa]) are stored in
+    ``out_f``, ``out_p`` with their time in ``out_t``. Sub-steps, the sample-instant
+    tolerance and the end-of-interval snap follow ``PneumaticPlant.step`` and
+    ``PneumaticPlant._nsub`` operation by operation, so the result is the same to the bit.
+
+    Returns
+    -------
+    (t, k, samples, status)
+        Plant time [s] and sample counter after the profile, number of samples stored, and
+        0 (finished), 1 (state became non-finite) or 2 (too stiff: more than
+        ``max_substeps`` sub-steps needed); on 1 or 2 ``t`` is where the interval began.
+    """
+    m = 0
+    tol = 1e-6 * min(dt, 1.0 / fs)
+    for j in range(Scmd.shape[0]):
+        u = Scmd[j]
+        t_end = t + dt
+        while True:
+            ts = k / fs
+            last = ts <= t_end + tol
+            T = (ts - t) if last else (t_end - t)
+            if (last and T > 1e-15) or (not last and T > tol):
+                n0 = math.ceil(T / dt_sim * (1.0 - 1e-12))
+                lam = sig_over_fc0 * (abs(X[3, 0]) + a_bound0 * T)
+                if lam_static > lam:
+                    lam = lam_static
+                if not lam * T < max_substeps * stable_step:
+                    return t, k, m, 2
+                nsub = max(1, n0, math.ceil(T * lam / stable_step))
+                if not rk4_one(X, C, t, T / nsub, nsub, u, ripple, wav, wear):
+                    return t, k, m, 1
+            if not last:
+                break
+            t = ts
+            out_t[m] = ts
+            out_f[m] = X[5, 0]
+            out_p[m] = X[1, 0]
+            m += 1
+            k += 1
+            if abs(t_end - ts) <= tol:
+                t_end = ts
+                break
+        t = t_end
+    return t, k, m, 0
+
+
+@njit(cache=True, error_model="numpy")
 def contact_one(C, t, l, v, wav, wear):
     """Damped contact force (>= 0) [N] of plant 0 at position ``l`` [m], speed ``v`` [m/s]."""
     lc = C[0, _LSURF]
@@ -276,4 +329,7 @@ def warm_up() -> None:
     rk4_one(X, C, 0.0, 1e-6, 1, 0.0, False, False, False)
     rk4_batch(X, C, 0.0, 1e-6, 1, np.zeros(1), False, False, False)
     contact_one(C, 0.0, 0.0, 0.0, False, False)
+    out = np.zeros(2)
+    run_profile_one(X, C, 0.0, 0, 1.0, 1e-6, np.zeros(1), 1e-6, 1.0, 1.0, 1.0, 2.5, 10,
+                    False, False, False, out, out.copy(), out.copy())
     _warm = True

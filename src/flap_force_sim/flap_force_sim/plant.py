@@ -61,6 +61,7 @@ from .params import PlantParams
 __all__ = [
     "PneumaticPlant",
     "Measurement",
+    "ProfileSamples",
     "STATE_NAMES",
     "NX",
     "valve_area_command",
@@ -122,6 +123,24 @@ class Measurement(NamedTuple):
     position: np.ndarray
     velocity: np.ndarray
     time: float
+
+
+class ProfileSamples(NamedTuple):
+    """Sensor samples of :meth:`PneumaticPlant.run_profile`.
+
+    Attributes
+    ----------
+    time : ndarray, shape (m,)
+        Sample instants [s].
+    force : ndarray, shape (m, n)
+        Force-sensor samples [N] (filtered, biased, noisy).
+    pressure : ndarray, shape (m, n)
+        Chamber-pressure samples, absolute [Pa].
+    """
+
+    time: np.ndarray
+    force: np.ndarray
+    pressure: np.ndarray
 
 
 def effective_command(U, params: PlantParams):
@@ -575,6 +594,7 @@ class PneumaticPlant:
         if self._nb is not None:
             self._nb.warm_up()  # compile or load every kernel now, not within a run
         self._nb_C = None
+        self._record = None  # run_profile: list collecting (t, force, pressure) samples
         self.params = plist
         self.n = len(plist)
         self.dt_sim = float(dt_sim)
@@ -854,6 +874,8 @@ class PneumaticPlant:
                 self._integrate(t, ts - t, Scmd)
                 t = ts
                 self._sample()
+                if self._record is not None:
+                    self._record.append((ts, self._y.copy(), self._yp.copy()))
                 self._k += 1
                 if abs(t_end - ts) <= tol:
                     t_end = ts
@@ -863,6 +885,90 @@ class PneumaticPlant:
                     self._integrate(t, t_end - t, Scmd)
                 break
         self._t = t_end
+
+    def run_profile(self, u_volts, dt: float) -> "ProfileSamples":
+        """Play a whole valve-command profile: ``step(u_volts[j], dt)`` for every ``j``.
+
+        For open-loop work (a recorded ``valve_command`` replayed through the model, system
+        identification, the speed benchmark). On the numba backend one plant runs the whole
+        profile inside one compiled call, with no Python between control periods; otherwise
+        (Python backend, or a batch) it loops over :meth:`step`. Both give the same samples
+        as the loop to the bit (same sub-steps, same sample instants, same noise draws).
+
+        Parameters
+        ----------
+        u_volts : array_like, shape (K,) or (K, n)
+            Valve voltage of each control period [V] (of each plant for a batch).
+        dt : float
+            Control period [s], > 0.
+
+        Returns
+        -------
+        ProfileSamples
+            Every sensor sample taken during the profile: times [s], shape (m,); force [N]
+            and chamber pressure [Pa], shape (m, n). The plant ends at ``t0 + K dt`` with
+            :meth:`measure` holding the last samples, as after the loop.
+
+        Raises
+        ------
+        ValueError
+            Non-finite command, bad shape or ``dt``.
+        FloatingPointError
+            The state became non-finite or too stiff within an interval; as after a failing
+            :meth:`step`, the plant's time is where that interval began and its state is
+            not to be trusted (reset it).
+        """
+        dt = float(dt)
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        U = np.asarray(u_volts, dtype=float)
+        if U.ndim == 1 and self.n == 1:
+            U = U[:, None]
+        if U.ndim != 2 or U.shape[1] != self.n:
+            raise ValueError(f"u_volts must have shape (K,) or (K, {self.n}), got {np.shape(u_volts)}")
+        if not np.all(np.isfinite(U)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(U), axis=1))[0])
+            raise ValueError(f"u_volts must be finite: period {bad} is not")
+        K = U.shape[0]
+        if self.n != 1 or self._nb is None:
+            self._record = rec = []
+            try:
+                for j in range(K):
+                    self.step(U[j], dt)
+            finally:
+                self._record = None
+            return ProfileSamples(np.array([r[0] for r in rec], dtype=float),
+                                  np.array([r[1] for r in rec], dtype=float).reshape(-1, self.n),
+                                  np.array([r[2] for r in rec], dtype=float).reshape(-1, self.n))
+        c = self._c
+        q = self._q1
+        Scmd = np.clip(U[:, 0], q[0], q[1])
+        Scmd = np.where(Scmd > q[2], q[4] * (Scmd - q[2]), np.where(Scmd < q[3], q[5] * (Scmd - q[3]), 0.0))
+        cap = int(math.ceil(K * dt * self._fs)) + 2
+        out_t = np.empty(cap)
+        out_f = np.empty(cap)
+        out_p = np.empty(cap)
+        X = self._X
+        if not X.flags.c_contiguous:
+            X = self._X = np.ascontiguousarray(X)
+        t, k, m, status = self._nb.run_profile_one(
+            X, self._coeff_matrix(), float(self._t), int(self._k), float(self._fs), dt, Scmd,
+            self.dt_sim, float(self._lam_static), self._sig_over_fc0, self._a_bound0,
+            STABLE_STEP, MAX_SUBSTEPS, c.has_ripple, c.has_wav, c.has_wear, out_t, out_f, out_p)
+        # noise in the order _sample draws it: force, then pressure when it has noise
+        z = self._rng.standard_normal(m * (2 if self._pnoise else 1)).reshape(m, -1)
+        y = out_f[:m] + c.bias[0] + c.noise[0] * z[:, 0]
+        yp = out_p[:m] + c.pnoise[0] * z[:, 1] if self._pnoise else out_p[:m].copy()
+        self._t, self._k = float(t), int(k)
+        if m:
+            self._y = y[-1:].copy()
+            self._yp = yp[-1:].copy()
+        if status == 1:
+            raise FloatingPointError(f"plant state became non-finite after t = {t!r} s")
+        if status == 2:
+            raise FloatingPointError(f"plant state diverged or too stiff after t = {t!r} s: needs "
+                                     f"more than {MAX_SUBSTEPS} sub-steps in one interval")
+        return ProfileSamples(out_t[:m].copy(), y[:, None], yp[:, None])
 
     def measure(self) -> Measurement:
         """Latest sensor readings.
