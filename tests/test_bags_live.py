@@ -49,6 +49,7 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
     node = Node('bags_live_test', context=ros_context)
     got = []
     recorded = {'received': 0}
+    ctrl_mode = {'mode': ''}
     node.create_subscription(TrackingMetrics, 'metrics', got.append, rc.METRICS_QOS)
 
     def on_diag(msg):
@@ -56,6 +57,8 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
             if st.name.startswith('recorder'):
                 values = {kv.key: kv.value for kv in st.values}
                 recorded['received'] = int(values.get('received', 0))
+            elif st.name.startswith('controller'):
+                ctrl_mode['mode'] = {kv.key: kv.value for kv in st.values}.get('mode', '')
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, rc.DIAGNOSTICS_QOS)
     sp_pub = node.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
     ex = SingleThreadedExecutor(context=ros_context)
@@ -71,7 +74,9 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
         sp.force = 40.0
         sp.curvature_radius = float('inf')
         sp_pub.publish(sp)
-        ros_helpers.spin_until(ex, lambda: False, 2.0)      # approach, ramp, settle
+        # approach and ramp (slow on a loaded machine: wait for the controller's word), settle
+        assert ros_helpers.spin_until(ex, lambda: ctrl_mode['mode'] == 'track', 30), ctrl_mode
+        ros_helpers.spin_until(ex, lambda: False, 1.0)
         # a sine about 40 N (10 N, 1 Hz), published at 200 Hz with its derivatives
         t_sine = time.monotonic()
         w = 2 * math.pi

@@ -253,6 +253,51 @@ def test_installed_executable_takes_params_file_and_parameter_services(domain_id
     assert 'Traceback' not in out, out
 
 
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_stopping_the_controller_leaves_the_valve_safe(domain_id, ros_context, sig):
+    """SIGINT/SIGTERM: the running tick finishes, the controller commands the safe state once
+    more (fault ``controller_stopped``) and exits 0 without a FATAL or a traceback, also while
+    its 1 kHz loop runs against a sensor (the signal then lands inside a callback)."""
+    import signal
+
+    from flap_force_msgs.msg import ValveCommand
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from flap_force_sim import ros_common as rc
+
+    proc = ros_helpers.start('flap_force_control', 'controller', domain_id)
+    node = Node('controller_stop_probe', context=ros_context)
+    cmds = []
+    node.create_subscription(ValveCommand, 'valve_command', cmds.append, rc.SENSOR_QOS)
+    force = node.create_publisher(WrenchStamped, 'force', rc.SENSOR_QOS)
+
+    def publish_force():
+        m = WrenchStamped()
+        m.header.stamp = node.get_clock().now().to_msg()
+        m.wrench.force.z = 10.0
+        force.publish(m)
+    node.create_timer(0.001, publish_force)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    try:
+        assert ros_helpers.spin_until(ex, lambda: len(cmds) > 200, 30), \
+            proc.stdout.read() if proc.poll() is not None else 'no valve_command'
+        assert not any(c.fault == 'controller_stopped' for c in cmds)
+        proc.send_signal(getattr(signal, sig))
+        assert ros_helpers.spin_until(ex, lambda: proc.poll() is not None, 10)
+        ros_helpers.spin_until(ex, lambda: any(c.fault == 'controller_stopped' for c in cmds), 2)
+    finally:
+        out = ros_helpers.stop(proc)
+        ex.shutdown()
+        node.destroy_node()
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out and '[FATAL]' not in out, out
+    last = [c for c in cmds if c.fault == 'controller_stopped']
+    assert last and last[-1].safe_state and last[-1].voltage == 0.0, [c.fault for c in cmds[-5:]]
+
+
 def test_every_gain_of_the_laws_is_a_parameter():
     """Each field of the laws' configurations is a node parameter, except the documented ones:
     ``smc.switching`` (set by controller_type) and ``afsmc.law`` (the paper's printed, divergent

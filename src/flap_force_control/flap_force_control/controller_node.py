@@ -425,6 +425,28 @@ class ControllerNode(Node):
         if fault_changed or now - self._last_diag >= 1.0:
             self._publish_diagnostics(now, sup)
 
+    def close(self) -> None:
+        """On a clean stop (SIGINT/SIGTERM, see ``ros_common.run``): command the valve's safe
+        state once (``safe_voltage``, ``safe_state`` true, fault ``controller_stopped``), so
+        the valve exhausts now rather than when the plant's or DAQ bridge's command
+        watchdog expires, and say so on ``/diagnostics``. Sent three times: the command
+        stream is best effort."""
+        self.timer.cancel()
+        cmd = ValveCommand()
+        cmd.header.stamp = self.get_clock().now().to_msg()
+        cmd.header.frame_id = self.values['frame_id']
+        cmd.voltage = float(self.values['safe_voltage'])
+        cmd.safe_state = True
+        cmd.fault = 'controller_stopped'
+        for _ in range(3):
+            self.cmd_pub.publish(cmd)
+        self.last_command = cmd.voltage
+        self.diag_pub.publish(rc.diagnostic_array(self, [
+            rc.status(f'{self.get_name()}: force loop', rc.WARN, 'stopped: valve in safe state',
+                      hardware_id=self.get_namespace(),
+                      values={'mode': 'stopped', 'command_V': cmd.voltage,
+                              'fault_count': self.supervisor.fault_count})]))
+
     def _publish_diagnostics(self, now, sup):
         self._last_diag = now
         if sup.fault:

@@ -260,12 +260,11 @@ def stamp_to_sec(stamp) -> float:
 
 
 class EventsLoop:
-    """rclpy's EventsExecutor spun with ``spin_once`` in a loop.
+    """rclpy's EventsExecutor with the ``spin_once`` / ``shutdown`` interface :func:`run` uses.
 
     The EventsExecutor costs about half the CPU per 1 kHz tick of the SingleThreadedExecutor
-    (docs/plant_sim.md), but ``EventsExecutor.spin()`` of rclpy 7.1 (Jazzy) does not return on
-    SIGINT/SIGTERM; ``spin_once`` with a timeout returns to Python, which sees the context shut down by
-    rclpy's signal handler and raises ExternalShutdownException.
+    (docs/plant_sim.md). :func:`run` spins it in steps of at most 0.1 s (``EventsExecutor.spin()``
+    of rclpy 7.1 (Jazzy) does not return on a signal).
     """
 
     def __init__(self):
@@ -275,15 +274,11 @@ class EventsLoop:
     def add_node(self, node):
         self._ex.add_node(node)
 
-    def spin(self):
-        ctx = self._ex.context
-        while ctx.ok():
-            try:
-                self._ex.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001 - only errors caused by a shutdown are swallowed
-                if ctx.ok():
-                    raise
-        raise ExternalShutdownException()
+    def spin_once(self, timeout_sec=None):
+        self._ex.spin_once(timeout_sec=timeout_sec)
+
+    def shutdown(self):
+        self._ex.shutdown()
 
 
 def executor_factory(kind: str):
@@ -311,22 +306,42 @@ def main_with_executor(prog: str, node_factory, args=None, default: str = 'event
 
 
 def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> int:
-    """Jazzy ``main()`` body: init, build the node, spin, exit quietly on Ctrl-C or external shutdown.
+    """Jazzy ``main()`` body: init, build the node, spin until SIGINT/SIGTERM, stop in order.
+
+    rclpy's own signal handlers are replaced by ones that only set a flag (as the recorder
+    does): rclpy's would shut the context down, and raise KeyboardInterrupt, in the middle of
+    whatever callback runs at that moment (at 1 kHz, usually one that is publishing), which
+    the EventsExecutor reports as a FATAL "Exception in 'timers' callback". Here the running
+    callback finishes, the executor (spun in steps of at most 0.1 s) stops, the node's
+    ``close()`` runs while the context is still valid (the controller leaves the valve in its
+    safe state), then the node is destroyed and rclpy shut down. A second signal while
+    stopping raises KeyboardInterrupt at once. An external ``rclpy.shutdown`` also ends the loop.
 
     A node that refuses its start-up parameters (ValueError) is reported in one line and exits 2.
-    A signal that arrives while the node is still being built ends it quietly too.
     """
-    rclpy.init(args=args)
+    import signal
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
+    executor = None
     code = 0
     try:
         node = node_factory()
-        if executor_factory is None:
-            rclpy.spin(node)
-        else:
-            executor = executor_factory()
-            executor.add_node(node)
-            executor.spin()
+        executor = (executor_factory or SingleThreadedExecutor)()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
@@ -335,12 +350,18 @@ def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> i
     except Exception:  # noqa: BLE001
         if rclpy.ok():
             raise
-        # an rclpy error caused by a shutdown (signal) during construction: nothing to report
+        # an rclpy error caused by an external shutdown: nothing to report
     finally:
-        if node is not None:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                close = getattr(node, 'close', None)
+                if close is not None and rclpy.ok():
+                    close()
+                node.destroy_node()
+            if executor is not None:
+                executor.shutdown()
+            rclpy.try_shutdown()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     return code
