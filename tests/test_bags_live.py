@@ -1,10 +1,11 @@
 """A live loop recorded and analysed gives the metrics node's figures.
 
-plant_sim, controller, metrics (``source:=force``, a window longer than the run) and the recorder
-run as installed executables; the test plays the setpoint generator (40 N, then a sine about it).
-Once the loop tracks, the metrics node's window is restarted (a change of ``window`` rebuilds it);
-when the plant stops, the window freezes. Its last TrackingMetrics is compared with what
-``analyze_bag`` computes from the bag over the same span (``start``), with the same functions.
+plant_sim, controller, metrics (``source:=force``, a window of ``WINDOW`` s) and the recorder run as
+installed executables; the test plays the setpoint generator (40 N, then a sine about it). Once the
+loop tracks and a window of sine has passed, plant and controller are stopped: the metrics node's
+windows freeze (the error window ends at its last force sample, the command window at its last valve
+command). Its last TrackingMetrics is compared with what ``analyze_bag`` computes from the bag over
+the same spans, found by stamp (``start``), with the same functions.
 
 Stated tolerance: sample counts, mean |e| and RMS within 10 % (relative), chattering TV within 25 %,
 max |e| within a factor of 2. Both hold the setpoint by stamp and take the chattering from the valve
@@ -12,7 +13,10 @@ commands on their own stamps, with the same code, but both subscribe the 1 kHz s
 on a loaded machine neither is sure to see every sample; the means barely notice, the maximum is one
 sample, and each dropped command lowers the total variation a little (measured here: means within
 1-5 %, maxima up to 1.7x apart; before the metrics node took the commands on their own stamps, a run
-under a CPU hog gave TV 6.7 against the bag's 8.5 V/s).
+under a CPU hog gave TV 6.7 against the bag's 8.5 V/s). An earlier version restarted the node's
+window through a parameter and started the bag's span when the service call returned; on a loaded
+machine a transient between the two instants broke the comparison, so the spans are now defined by
+stamps on both sides.
 """
 from __future__ import annotations
 
@@ -26,14 +30,15 @@ import ros_helpers
 
 pytestmark = pytest.mark.ros
 
+#: the metrics node's window [s]: the compared span, ending where the loop stops
+WINDOW = 5.0
+
 
 def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
     from diagnostic_msgs.msg import DiagnosticArray
     from flap_force_msgs.msg import ForceSetpoint, TrackingMetrics
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
 
     from flap_force_control.analyze_bag import AnalysisOptions, analyze_bag
     from flap_force_sim import ros_common as rc
@@ -42,7 +47,7 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
     rec = ros_helpers.start('flap_force_control', 'recorder', domain_id,
                             ['--ros-args', '-p', f'output:={bag}'])
     metrics = ros_helpers.start('flap_force_control', 'metrics', domain_id, [
-        '--ros-args', '-p', 'source:=force', '-p', 'window:=600.0', '-p', 'publish_period:=0.2'])
+        '--ros-args', '-p', 'source:=force', '-p', f'window:={WINDOW}', '-p', 'publish_period:=0.2'])
     plant = ros_helpers.start('flap_force_sim', 'plant_sim', domain_id)
     ctrl = ros_helpers.start('flap_force_control', 'controller', domain_id)
     procs = [plant, ctrl, metrics, rec]
@@ -91,44 +96,46 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
             m.curvature_radius = float('inf')
             sp_pub.publish(m)
         node.create_timer(0.005, publish_sine)
-        ros_helpers.spin_until(ex, lambda: False, 1.0)      # past the sine's start transient
-        client = AsyncParameterClient(node, 'metrics')
-        assert ros_helpers.spin_until(ex, client.services_are_ready, 10)
-        fut = client.set_parameters([Parameter('window', value=599.0)])   # restart the window
-        assert ros_helpers.spin_until(ex, fut.done, 10) and fut.result().results[0].successful
-        t_reset = time.time()   # the node's window began just before this (in its post-set callback)
-
-        def window_full():  # at least 3 s and 1500 samples since the reset (a loaded machine drops some)
-            return time.time() > t_reset + 3.0 and any(
-                m.samples >= 1500 and m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_reset + 0.5
-                for m in got[-3:])
-        assert ros_helpers.spin_until(ex, window_full, 30), [m.samples for m in got[-5:]]
+        ros_helpers.spin_until(ex, lambda: False, 1.0 + WINDOW)   # past the sine's start, one window
+        # stop the loop: force and commands end, the metrics node's windows freeze
         plant.send_signal(signal.SIGINT)
-        assert ros_helpers.spin_until(ex, lambda: plant.poll() is not None, 10)
+        ctrl.send_signal(signal.SIGINT)
+        assert ros_helpers.spin_until(ex, lambda: plant.poll() is not None and ctrl.poll() is not None, 10)
         n = len(got)
-        assert ros_helpers.spin_until(ex, lambda: len(got) > n + 2, 5)  # frozen window, published
+        assert ros_helpers.spin_until(ex, lambda: len(got) > n + 2, 5)  # frozen windows, published
         live = got[-1]
     finally:
         outs = {p.args[0]: ros_helpers.stop(p) for p in procs}
         ex.shutdown()
         node.destroy_node()
     for name, out in outs.items():
-        assert 'Traceback' not in out, (name, out)
+        assert 'Traceback' not in out and '[FATAL]' not in out, (name, out)
+    # the node's windows end at its last force sample and at its last command; take the same spans
+    # of the bag by stamp (times relative to the first force sample, as analyze_bag counts them)
     from flap_force_control.bagio import open_reader
     reader = open_reader(bag)
-    conn = [c for c in reader.connections if c.topic == '/force']
-    first = next(iter(reader.messages(connections=conn)))
-    stamp = reader.deserialize(first[2], first[0].msgtype).header.stamp
+
+    def stamps(topic):
+        conn = [c for c in reader.connections if c.topic == topic]
+        out = []
+        for c, _, raw in reader.messages(connections=conn):
+            st = reader.deserialize(raw, c.msgtype).header.stamp
+            out.append(st.sec + st.nanosec * 1e-9)
+        return out
+    t_force, t_cmd = stamps('/force'), stamps('/valve_command')
     reader.close()
-    start = t_reset - (stamp.sec + stamp.nanosec * 1e-9)
-    result = analyze_bag(bag, AnalysisOptions(start=start)).metrics
+    t0 = t_force[0]
+    errors = analyze_bag(bag, AnalysisOptions(start=t_force[-1] - t0 - WINDOW)).metrics
+    commands = analyze_bag(bag, AnalysisOptions(start=max(t_cmd) - t0 - WINDOW)).metrics
     print(f'metrics node: n={live.samples} mean|e|={live.mean_abs_error:.4f} rms={live.rms_error:.4f}'
-          f' max={live.max_abs_error:.3f} tv={live.chattering_tv:.2f}')
-    print(f'analyze_bag:  n={result.samples} mean|e|={result.mean_abs_error:.4f} '
-          f'rms={result.rms_error:.4f} max={result.max_abs_error:.3f} tv={result.chattering_tv:.2f}')
+          f' max={live.max_abs_error:.3f} tv={live.chattering_tv:.2f} sat={live.saturation_fraction:.3f}')
+    print(f'analyze_bag:  n={errors.samples} mean|e|={errors.mean_abs_error:.4f} '
+          f'rms={errors.rms_error:.4f} max={errors.max_abs_error:.3f} tv={commands.chattering_tv:.2f} '
+          f'sat={commands.saturation_fraction:.3f}')
+    result = errors
     assert live.samples > 1000
     assert abs(result.samples - live.samples) <= 0.1 * live.samples
     assert result.mean_abs_error == pytest.approx(live.mean_abs_error, rel=0.10)
     assert result.rms_error == pytest.approx(live.rms_error, rel=0.10)
     assert 0.5 * live.max_abs_error <= result.max_abs_error <= 2.0 * live.max_abs_error
-    assert result.chattering_tv == pytest.approx(live.chattering_tv, rel=0.25)
+    assert commands.chattering_tv == pytest.approx(live.chattering_tv, rel=0.25)

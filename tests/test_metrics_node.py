@@ -96,10 +96,13 @@ def _stamp(m, t):
     return m
 
 
-def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_context):
+@pytest.mark.parametrize('setpoints', ['first', 'late'])
+def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_context, setpoints):
     """source = force: errors from force with the setpoint held by stamp; chattering and
     saturation from every valve command on its own stamps (as analyze_bag), not the command
-    sampled at the force stamps, which would skip commands and bias the total variation."""
+    sampled at the force stamps, which would skip commands and bias the total variation.
+    ``late``: the setpoints arrive after the force samples they apply to (a reliable sample
+    repaired late, an executor that serves the force burst first): the figures are the same."""
     from flap_force_msgs.msg import ForceSetpoint, ValveCommand
     from geometry_msgs.msg import WrenchStamped
     from rclpy.executors import SingleThreadedExecutor
@@ -124,13 +127,15 @@ def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_con
         assert ros_helpers.spin_until(ex, lambda: f_pub.get_subscription_count() > 0
                                       and c_pub.get_subscription_count() > 0
                                       and sp_pub.get_subscription_count() > 0, 5)
-        # setpoints 60 N stamped at 99.0 s, 40 N from 100.1 s; the one at 101 s covers every
-        # force stamp, so each force sample is added as it arrives (the hold by stamp is known)
-        for ts, f in ((99.0, 60.0), (100.1, 40.0), (101.0, 40.0)):
-            m = _stamp(ForceSetpoint(), ts)
-            m.force = f
-            sp_pub.publish(m)
-            assert ros_helpers.spin_until(ex, lambda: node._sp_hist and node._sp_hist[-1][0] == ts, 5)
+        def send_setpoints():
+            # 60 N stamped at 99.0 s, 40 N from 100.1 s (and once more at 101 s)
+            for ts, f in ((99.0, 60.0), (100.1, 40.0), (101.0, 40.0)):
+                m = _stamp(ForceSetpoint(), ts)
+                m.force = f
+                sp_pub.publish(m)
+                assert ros_helpers.spin_until(ex, lambda: node._sp_hist and node._sp_hist[-1][0] == ts, 5)
+        if setpoints == 'first':
+            send_setpoints()
         # commands at 1.5 kHz, a 5 Hz sine with 0.2 V alternating on it: their total variation
         # is far above that of the command held at the 1 kHz force stamps
         tc = 100.0 + np.arange(300) / 1500.0
@@ -150,6 +155,10 @@ def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_con
             w = _stamp(WrenchStamped(), tf[k])
             w.wrench.force.z = float(y[k])
             assert _deliver(ex, f_pub, node, w, k + 1), k
+        if setpoints == 'late':
+            ros_helpers.spin_until(ex, lambda: False, 0.2)
+            assert node.last_result is None     # no setpoint yet: nothing to compare with
+            send_setpoints()
         assert ros_helpers.spin_until(ex, lambda: node.last_result is not None
                                       and node.last_result.samples == tf.size, 10)
         r = np.where(tf < 100.1, 60.0, 40.0)
@@ -226,3 +235,26 @@ def test_installed_executable_runs_and_stops_cleanly(domain_id, ros_context):
     out = ros_helpers.stop(proc, signal.SIGINT)
     assert proc.returncode == 0, out
     assert 'Traceback' not in out
+
+
+def test_force_source_keeps_only_the_setpoints_it_needs(ros_context):
+    """The setpoint history is bounded by the window (plus a margin), the one that holds onto
+    the window's first sample included, however long the setpoint stream runs."""
+    from flap_force_msgs.msg import ForceSetpoint
+    from rclpy.parameter import Parameter
+
+    from flap_force_control.metrics_node import SETPOINT_KEEP_MARGIN, MetricsNode
+
+    node = MetricsNode(context=ros_context, parameter_overrides=[
+        Parameter('source', value='force'), Parameter('window', value=2.0)])
+    try:
+        for k in range(3000):   # 30 s at 100 Hz
+            m = _stamp(ForceSetpoint(), 1000.0 + k * 0.01)
+            m.force = float(k)
+            node._on_setpoint(m)
+        kept = list(node._sp_hist)
+        assert len(kept) <= (2.0 + SETPOINT_KEEP_MARGIN) * 100 + 2
+        assert kept[0][0] <= kept[-1][0] - 2.0     # older than the window: still covers its start
+        assert kept[-1][1] == 2999.0
+    finally:
+        node.destroy_node()

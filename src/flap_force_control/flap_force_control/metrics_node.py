@@ -5,11 +5,14 @@ A thin wrapper over :class:`flap_force_control.metrics.WindowedMetrics`, the sam
 
 Samples come from ``controller_state`` (reference, measured force, command before and after limiting, one
 sample per control period) when ``source`` is ``controller_state`` (default). With ``source`` = ``force``
-they come from the ``force`` stream, with ``force_setpoint`` held onto each force stamp (the latest
-setpoint stamped at or before it, as ``analyze_bag`` aligns them), and chattering and saturation from
-``valve_command`` on its own stamps (a second window of the same length, combined with
-:func:`~flap_force_control.metrics.combine_metrics` exactly as ``analyze_bag`` does): use this with a
-controller that publishes no state, or to compare with a recorded bag.
+the window holds the ``force`` samples, and at each publication ``force_setpoint`` is held onto their
+stamps with :func:`~flap_force_control.metrics.align_by_time`, the function ``analyze_bag`` uses, over
+every setpoint received so far; chattering and saturation come from ``valve_command`` on its own stamps
+(a second window of the same length, combined with :func:`~flap_force_control.metrics.combine_metrics`
+exactly as ``analyze_bag`` does). Aligning at publication rather than on arrival keeps the live figures
+those of the offline analysis when setpoints arrive late or out of turn (a reliable sample repaired
+after the writer's heartbeat, or an executor that hands over a burst of force samples first). Use this
+with a controller that publishes no state, or to compare with a recorded bag.
 """
 from __future__ import annotations
 
@@ -26,7 +29,9 @@ from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReli
 from flap_force_sim import ros_common as rc
 from flap_force_sim.ros_common import ParamSpec
 
-from .metrics import WindowedMetrics, combine_metrics
+import numpy as np
+
+from .metrics import WindowedMetrics, align_by_time, combine_metrics, tracking_metrics
 
 SPECS = [
     ParamSpec('source', 'controller_state', 'Where samples come from: controller_state (one per '
@@ -55,8 +60,9 @@ SETPOINT_INPUT_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=200,
                                 reliability=QoSReliabilityPolicy.RELIABLE,
                                 durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 
-#: Longest a force sample waits for a setpoint stamped at or after it (source ``force``) [s].
-ALIGN_WAIT = 0.1
+#: Setpoints older than the window plus this margin are dropped (source ``force``), except the
+#: latest one at or before the window's first force sample, which holds onto it [s].
+SETPOINT_KEEP_MARGIN = 1.0
 
 #: Inputs: best effort like the sensor streams (matches their publishers), but a deep queue, because
 #: the metrics want every sample and may fall behind for a moment while computing a window.
@@ -89,9 +95,7 @@ class MetricsNode(Node):
         self.safe_state_events = 0
         self._in_safe_state = False
         self._last_sample_t = -math.inf
-        self._setpoint = None
-        self._sp_hist = collections.deque(maxlen=256)  # (stamp [s], force [N]) of recent setpoints
-        self._pending = collections.deque()  # force samples waiting for their setpoint (source force)
+        self._sp_hist = collections.deque()  # (stamp [s], force [N]) of the setpoints (source force)
         self.last_result = None
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
@@ -152,18 +156,13 @@ class MetricsNode(Node):
                   msg.command != msg.command_raw, msg.safe_state)
 
     def _on_setpoint(self, msg: ForceSetpoint):
-        self._setpoint = msg.force
-        self._sp_hist.append((rc.stamp_to_sec(msg.header.stamp), msg.force))
-        if self._pending:
-            self._flush(self._pending[-1][0])
-
-    def _setpoint_at(self, t: float):
-        """The latest setpoint stamped at or before ``t`` (zero-order hold by stamp, the same
-        alignment as ``analyze_bag``); the oldest one held if all are later."""
-        for ts, f in reversed(self._sp_hist):
-            if ts <= t:
-                return f
-        return self._sp_hist[0][1]
+        t = rc.stamp_to_sec(msg.header.stamp)
+        if not math.isfinite(t):
+            return
+        self._sp_hist.append((t, msg.force))
+        keep_after = t - self.values['window'] - SETPOINT_KEEP_MARGIN
+        while len(self._sp_hist) >= 2 and self._sp_hist[1][0] <= keep_after:
+            self._sp_hist.popleft()
 
     def _on_command(self, msg: ValveCommand):
         t = rc.stamp_to_sec(msg.header.stamp)
@@ -175,37 +174,33 @@ class MetricsNode(Node):
         self._in_safe_state = msg.safe_state
 
     def _on_force(self, msg: WrenchStamped):
-        if self._setpoint is None:
-            return
         t = rc.stamp_to_sec(msg.header.stamp)
         y = msg.wrench.force.z
-        if t > self._last_sample_t and math.isfinite(y):
+        if t > self._last_sample_t and math.isfinite(t) and math.isfinite(y):
             self._last_sample_t = t
-            self._pending.append((t, y))
-            self._flush(t)
-
-    def _flush(self, t_newest: float) -> None:
-        """Add the pending force samples whose setpoint is known: a setpoint stamped at or after
-        them has arrived (so the hold by stamp is exact, as offline), or they are older than
-        ALIGN_WAIT (the setpoint stream paused: its latest value holds)."""
-        if not self._sp_hist:
-            return
-        latest_sp = self._sp_hist[-1][0]
-        while self._pending and (self._pending[0][0] <= latest_sp
-                                 or self._pending[0][0] < t_newest - ALIGN_WAIT):
-            t, y = self._pending.popleft()
-            self.window.add(t, self._setpoint_at(t), y)
+            self.window.add(t, 0.0, y)   # the reference is held onto it when a window is computed
 
     # output ----------------------------------------------------------------------------------
     def _result(self):
         """The window's metrics, or None below ``min_samples``. With ``source`` = ``force`` the
-        chattering and saturation come from the command window (its own stamps), as offline."""
-        if len(self.window) < self.values['min_samples']:
+        setpoints are held onto the force stamps now, and chattering and saturation come from the
+        command window (its own stamps), as offline."""
+        if self.values['source'] != 'force':
+            if len(self.window) < self.values['min_samples']:
+                return None
+            return self.window.compute()
+        if len(self.window) < self.values['min_samples'] or not self._sp_hist:
             return None
-        res = self.window.compute()
-        if self.values['source'] == 'force':
-            res = combine_metrics(res, self.command_window.compute() if len(self.command_window) else None)
-        return res
+        t, _, y, _, _ = self.window.arrays()
+        sp = np.array(self._sp_hist)
+        if np.any(np.diff(sp[:, 0]) < 0):   # several setpoint publishers: order by stamp
+            sp = sp[np.argsort(sp[:, 0], kind='stable')]
+        tk, r, yk = align_by_time(sp[:, 0], sp[:, 1], t, y)
+        if tk.size < self.values['min_samples']:
+            return None
+        res = tracking_metrics(tk, r, yk, settle_time=self.window.settle_time,
+                               hf_cutoff_hz=self.window.hf_cutoff_hz)
+        return combine_metrics(res, self.command_window.compute() if len(self.command_window) else None)
 
     def _publish(self):
         res = self._result()
