@@ -65,7 +65,14 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
             elif st.name.startswith('controller'):
                 ctrl_mode['mode'] = {kv.key: kv.value for kv in st.values}.get('mode', '')
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, rc.DIAGNOSTICS_QOS)
-    sp_pub = node.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
+    # the contract's setpoint QoS keeps only the latest sample (depth 1): a reader starved for a
+    # moment (a loaded machine) then misses intermediate setpoints, which matter to the metrics and
+    # the bag, not to the controller. The test compares what both receive, so it publishes with a
+    # deep history (still reliable, transient local) to give both the same setpoints.
+    from rclpy.qos import QoSProfile
+    deep = QoSProfile(depth=1000, reliability=rc.SETPOINT_QOS.reliability,
+                      durability=rc.SETPOINT_QOS.durability)
+    sp_pub = node.create_publisher(ForceSetpoint, 'force_setpoint', deep)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)
     try:
