@@ -31,4 +31,5 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
     assert (out / 'bag' / 'metadata.yaml').is_file()
     assert 'mean |e|' in proc.stdout and 'safe-state events' in proc.stdout
     for log in out.glob('*.log'):
-        assert 'Traceback' not in log.read_text(), log.name
+        text = log.read_text()
+        assert 'Traceback' not in text and '[FATAL]' not in text, (log.name, text[-2000:])
