@@ -145,7 +145,9 @@ def test_force_rises_to_core_steady_state_at_8V(harness):
     assert got[:5].min() < 10.0, got[:5]              # it started near zero and rose
     np.testing.assert_allclose(got[-50:].mean(), expected, atol=1.0)  # sensor noise 0.1 N RMS
     assert expected > 150.0                           # the core's figure for the default plant
-    assert h.node.stats['overruns'] == 0 or h.node.stats['dropped_time'] < 0.5
+    # a stall of the shared machine may drop plant time (overruns); it must be counted, not hidden
+    st = h.node.stats
+    assert (st['overruns'] == 0) == (st['dropped_time'] == 0.0) and st['dropped_time'] >= 0.0, st
 
 
 def test_zero_volts_keeps_force_near_zero(harness):

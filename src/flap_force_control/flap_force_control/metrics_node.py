@@ -66,7 +66,7 @@ SETPOINT_KEEP_MARGIN = 1.0
 
 #: Inputs: best effort like the sensor streams (matches their publishers), but a deep queue, because
 #: the metrics want every sample and may fall behind for a moment while computing a window.
-INPUT_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=500,
+INPUT_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=QoSReliabilityPolicy.BEST_EFFORT,
                        durability=QoSDurabilityPolicy.VOLATILE)
 
