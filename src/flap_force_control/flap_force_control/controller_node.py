@@ -430,8 +430,10 @@ class ControllerNode(Node):
         state once (``safe_voltage``, ``safe_state`` true, fault ``controller_stopped``), so
         the valve exhausts now rather than when the plant's or DAQ bridge's command
         watchdog expires, and say so on ``/diagnostics``. Sent three times: the command
-        stream is best effort."""
+        stream is best effort. Nothing to send once rclpy was shut down from outside."""
         self.timer.cancel()
+        if not self.context.ok():
+            return
         cmd = ValveCommand()
         cmd.header.stamp = self.get_clock().now().to_msg()
         cmd.header.frame_id = self.values['frame_id']

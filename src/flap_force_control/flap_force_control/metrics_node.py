@@ -20,6 +20,7 @@ import collections
 import math
 import sys
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from flap_force_msgs.msg import ControllerState, ForceSetpoint, TrackingMetrics, ValveCommand
 from geometry_msgs.msg import WrenchStamped
@@ -28,8 +29,6 @@ from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReli
 
 from flap_force_sim import ros_common as rc
 from flap_force_sim.ros_common import ParamSpec
-
-import numpy as np
 
 from .metrics import WindowedMetrics, align_by_time, combine_metrics, tracking_metrics
 

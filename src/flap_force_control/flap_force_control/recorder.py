@@ -34,19 +34,15 @@ from __future__ import annotations
 
 import collections
 import importlib
-import signal
 import sys
 import threading
 import time
 from typing import Dict, List, Optional
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -296,6 +292,13 @@ class Recorder(Node):
         self._diag_pub.publish(arr)
 
     # -- shutdown ---------------------------------------------------------------------
+    def close(self) -> None:
+        """On stop (``ros_common.run``): close the bag, whatever state rclpy is in, then publish
+        the final counters while the context is still valid."""
+        self.close_bag()
+        if self.context.ok():
+            self._publish_diagnostics()
+
     def close_bag(self) -> Dict[str, object]:
         """Stop recording, write what is queued, close the bag (idempotent).
 
@@ -336,44 +339,15 @@ def main(args=None) -> int:
 
     Returns the exit status: 0, or 2 when the parameters are refused (one line on stderr).
 
-    rclpy's own signal handlers are replaced by handlers that only set a flag, so the bag
-    is closed (and the final status logged and published) while the context is still
-    valid; the executor is spun in short steps so the flag is seen within 0.1 s.
+    :func:`flap_force_sim.ros_common.run` replaces rclpy's signal handlers by ones that only set
+    a flag, so the bag is closed (and the final status logged and published) while the context
+    is still valid; a second signal is ignored rather than interrupting the close. rclpy's
+    EventsExecutor costs about half the CPU per message of the SingleThreadedExecutor, which
+    matters at 1 kHz on several topics.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, lambda signum, frame: stop.set())
-    node = None
-    executor = None
-    status = 0
-    try:
-        node = Recorder()
-        # rclpy's EventsExecutor: about half the CPU per message of the SingleThreadedExecutor,
-        # which matters at 1 kHz on several topics (spun in short steps, see above).
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (BagError, ValueError, InvalidParameterValueException) as err:   # refused parameters
-        print(f'recorder: {" ".join(str(err).split())}', file=sys.stderr, flush=True)
-        status = 2
-    finally:
-        if node is not None:
-            node.close_bag()
-            if rclpy.ok():
-                node._publish_diagnostics()
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return status
+    return rc.run(Recorder, args=args, executor_factory=rc.EventsLoop, prog='recorder',
+                  refused=(BagError, ValueError, InvalidParameterValueException),
+                  second_signal_interrupts=False)
 
 
 if __name__ == '__main__':

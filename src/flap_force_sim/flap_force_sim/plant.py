@@ -190,6 +190,12 @@ def valve_area_command(U, params: PlantParams):
     return out[()] if out.ndim == 0 else out
 
 
+def _area_command(U, u_dh, u_dl, k_in, k_ex):
+    """Valve-area command [m^2] of voltages ``U`` [V] already clipped to the valve's range:
+    the operations of the scalar fast path (``_scmd1``) on arrays, so both agree to the bit."""
+    return np.where(U > u_dh, k_in * (U - u_dh), np.where(U < u_dl, k_ex * (U - u_dl), 0.0))
+
+
 class _Coeffs:
     """Per-plant coefficient arrays (shape (n,)) precomputed from the parameters."""
 
@@ -657,8 +663,7 @@ class PneumaticPlant:
         U = np.clip(self._bcast(u, "u_volts"), c.u_min, c.u_max)
         if not np.all(np.isfinite(U)):
             raise ValueError("u_volts must be finite")
-        return np.where(U > c.u_dh, c.k_in * (U - c.u_dh),
-                        np.where(U < c.u_dl, c.k_ex * (U - c.u_dl), 0.0))
+        return _area_command(U, c.u_dh, c.u_dl, c.k_in, c.k_ex)
 
     def _scmd1(self, u) -> float:
         """Valve-area command of a single plant as a float (fast path of :meth:`_scmd`)."""
@@ -942,8 +947,7 @@ class PneumaticPlant:
                                   np.array([r[2] for r in rec], dtype=float).reshape(-1, self.n))
         c = self._c
         q = self._q1
-        Scmd = np.clip(U[:, 0], q[0], q[1])
-        Scmd = np.where(Scmd > q[2], q[4] * (Scmd - q[2]), np.where(Scmd < q[3], q[5] * (Scmd - q[3]), 0.0))
+        Scmd = _area_command(np.clip(U[:, 0], q[0], q[1]), q[2], q[3], q[4], q[5])
         cap = int(math.ceil(K * dt * self._fs)) + 2
         out_t = np.empty(cap)
         out_f = np.empty(cap)

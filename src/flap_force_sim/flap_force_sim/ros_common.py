@@ -305,19 +305,22 @@ def main_with_executor(prog: str, node_factory, args=None, default: str = 'event
     return run(node_factory, args=argv, executor_factory=executor_factory(opts.executor))
 
 
-def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> int:
+def run(node_factory: Callable[..., Any], args=None, executor_factory=None, *,
+        refused: tuple = (ValueError,), prog: str = 'error', second_signal_interrupts: bool = True) -> int:
     """Jazzy ``main()`` body: init, build the node, spin until SIGINT/SIGTERM, stop in order.
 
-    rclpy's own signal handlers are replaced by ones that only set a flag (as the recorder
-    does): rclpy's would shut the context down, and raise KeyboardInterrupt, in the middle of
-    whatever callback runs at that moment (at 1 kHz, usually one that is publishing), which
-    the EventsExecutor reports as a FATAL "Exception in 'timers' callback". Here the running
-    callback finishes, the executor (spun in steps of at most 0.1 s) stops, the node's
-    ``close()`` runs while the context is still valid (the controller leaves the valve in its
-    safe state), then the node is destroyed and rclpy shut down. A second signal while
-    stopping raises KeyboardInterrupt at once. An external ``rclpy.shutdown`` also ends the loop.
+    rclpy's own signal handlers are replaced by ones that only set a flag: rclpy's would shut
+    the context down, and raise KeyboardInterrupt, in the middle of whatever callback runs at
+    that moment (at 1 kHz, usually one that is publishing), which the EventsExecutor reports as
+    a FATAL "Exception in 'timers' callback". Here the running callback finishes, the executor
+    (spun in steps of at most 0.1 s) stops, the node's ``close()`` runs (with the context still
+    valid unless rclpy was shut down from outside: ``close()`` checks what it needs), then the
+    node is destroyed and rclpy shut down. With ``second_signal_interrupts`` a second signal
+    while stopping raises KeyboardInterrupt at once; without (the recorder, closing its bag) it
+    is ignored. An external ``rclpy.shutdown`` also ends the loop.
 
-    A node that refuses its start-up parameters (ValueError) is reported in one line and exits 2.
+    A node that refuses its start-up parameters (one of ``refused``) is reported in one line,
+    ``<prog>: <reason>`` on stderr, and the status is 2.
     """
     import signal
     import threading
@@ -329,7 +332,7 @@ def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> i
     stop = threading.Event()
 
     def on_signal(signum, frame):
-        if stop.is_set():
+        if stop.is_set() and second_signal_interrupts:
             raise KeyboardInterrupt
         stop.set()
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -344,8 +347,8 @@ def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> i
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
-        print(f'error: {exc}', file=sys.stderr)
+    except refused as exc:
+        print(f'{prog}: {" ".join(str(exc).split())}', file=sys.stderr, flush=True)
         code = 2
     except Exception:  # noqa: BLE001
         if rclpy.ok():
@@ -355,7 +358,7 @@ def run(node_factory: Callable[..., Any], args=None, executor_factory=None) -> i
         try:
             if node is not None:
                 close = getattr(node, 'close', None)
-                if close is not None and rclpy.ok():
+                if close is not None:
                     close()
                 node.destroy_node()
             if executor is not None:
