@@ -8,7 +8,7 @@
     rate: 200.0                               # [Hz] range 1.0..5000.0 (read only)
     frame_id: "tool_contact"                  # (read only)
     diagnostics_period: 1.0                   # [s] range 0.05..60.0 (read only)
-    mode: "step"                              # one of step|sine|ramp|path
+    mode: "step"                              # one of step|sine|ramp|path|excitation
     wait_for_subscribers: 0                   # [-] range 0..1000 (read only)
     start_delay: 0.0                          # [s] range 0.0..3600.0
     filter_profiles: false
@@ -26,6 +26,14 @@
       initial: 0.0                            # [N] range 0.0..1000.0
       final: 60.0                             # [N] range 0.0..1000.0
       rate: 30.0                              # [N/s] range 0.001..1000000.0
+    excitation:
+      kind: "prbs"                            # one of prbs|chirp
+      preload: 60.0                           # [N] range 0.0..1000.0
+      amplitude: 30.0                         # [N] range 0.0..1000.0
+      f_lo: 0.2                               # [Hz] range 0.001..50.0
+      f_hi: 5.0                               # [Hz] range 0.001..50.0
+      duration: 30.0                          # [s] range 0.1..36000.0
+      seed: 0                                 # [-] range 0..2147483647
     path_file: ""
     progress_source: "time"                   # one of time|joint_states
     joint_x: "X"

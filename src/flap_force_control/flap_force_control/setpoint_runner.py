@@ -56,6 +56,7 @@ from flap_force_common.config import ConfigMixin
 from flap_force_common.params import ParamSpec, config_from_values
 from flap_force_sim.contact import ContactModel, ContactParams
 
+from .excitation import EXCITATION_KINDS, ExcitationProfile
 from .path import MM, PolishPath, ProgressTracker
 from .setpoint import (
     ConstantProfile,
@@ -75,7 +76,7 @@ __all__ = ['GeneratorConfig', 'LimitActivity', 'SetpointRunner', 'Build', 'build
 
 PACKAGE = 'flap_force_control'
 SAMPLE_PATH = 'paths/blade_section.csv'
-MODES = ('step', 'sine', 'ramp', 'path')
+MODES = ('step', 'sine', 'ramp', 'path', 'excitation')
 PROGRESS_SOURCES = ('time', 'joint_states')
 AT_END = ('end_force', 'hold', 'loop')
 STRATEGIES = ('constant_force', 'constant_pressure', 'constant_infeed')
@@ -92,7 +93,8 @@ class GeneratorConfig(ConfigMixin):
     Parameters
     ----------
     mode : str
-        ``step``, ``sine``, ``ramp`` or ``path``.
+        ``step``, ``sine``, ``ramp``, ``path`` or ``excitation`` (the commissioning excitation
+        of :class:`~flap_force_control.excitation.ExcitationProfile`).
     progress_source : str
         ``time`` (progress from the feed) or ``joint_states`` (from the CNC position).
     start_delay : float
@@ -207,8 +209,9 @@ class SetpointRunner:
     config : GeneratorConfig
         Mode, progress source, feed override, lead time, end of path.
     profiles : dict
-        ``{'step': StepProfile, 'sine': SineProfile, 'ramp': RampProfile or ConstantProfile}`` with
-        their ``start_time`` equal to ``config.start_delay`` [s] (only the active mode's is needed).
+        ``{'step': StepProfile, 'sine': SineProfile, 'ramp': RampProfile or ConstantProfile,
+        'excitation': ExcitationProfile}`` with their ``start_time`` equal to
+        ``config.start_delay`` [s] (only the active mode's is needed).
     path_setpoint : PathSetpoint
         Path, contact model, strategy and limits of the path mode (its ``limits`` also set the
         reference filter's rate [N/s] and acceleration [N/s^2] limits and bandwidth [rad/s]).
@@ -456,7 +459,8 @@ class SetpointRunner:
 # ------------------------------------------------------------------------------------------------
 #: Default instances the specs read their defaults from.
 _DEFAULTS = {cls: cls() for cls in (GeneratorConfig, StepProfile, SineProfile, RampProfile,
-                                    ForceStrategy, ForceLimits, ContactParams)}
+                                    ForceStrategy, ForceLimits, ContactParams,
+                                    ExcitationProfile)}
 
 
 def _kwarg_default(func, name):
@@ -492,6 +496,7 @@ def _table():
     """``[(spec, targets), ...]`` in the order of the declarations (README and YAML order)."""
     S, G, ST, SI, RA = _plain, GeneratorConfig, StepProfile, SineProfile, RampProfile
     FS, FL, CP, PS = ForceStrategy, ForceLimits, ContactParams, PathSetpoint
+    EX = ExcitationProfile
     return [
         S('rate', 200.0, 'Publishing rate of force_setpoint (the controller carries the latest one '
           'forward with its rate and acceleration between messages).',
@@ -520,6 +525,21 @@ def _table():
         _on(RA, 'ramp.initial', 'Force at the start of the ramp.', 'N', 0.0, 1000.0),
         _on(RA, 'ramp.final', 'Force at the end of the ramp (held afterwards).', 'N', 0.0, 1000.0),
         S('ramp.rate', 30.0, 'Slope of the ramp.', 'N/s', 1e-3, 1e6),
+        _on(EX, 'excitation.kind', 'Commissioning excitation: pseudo-random multi-level steps '
+            '(prbs) or a logarithmic sine sweep (chirp) about the preload.',
+            choices=EXCITATION_KINDS),
+        _on(EX, 'excitation.preload', 'Mean force of the excitation (must exceed its '
+            'amplitude: the wheel stays in contact).', 'N', 0.0, 1000.0),
+        _on(EX, 'excitation.amplitude', 'Largest deviation of the excitation from the preload.',
+            'N', 0.0, 1000.0),
+        _on(EX, 'excitation.f_lo', 'Lowest frequency of the excitation band (prbs: longest hold '
+            '1/(2 f_lo)).', 'Hz', 1e-3, 50.0),
+        _on(EX, 'excitation.f_hi', 'Highest frequency of the excitation band (prbs: shortest '
+            'hold 1/(2 f_hi), level change in 0.2/f_hi).', 'Hz', 1e-3, 50.0),
+        _on(EX, 'excitation.duration', 'Length of the excitation; the preload is held '
+            'afterwards.', 's', 0.1, 36000.0),
+        _on(EX, 'excitation.seed', 'Seed of the pseudo-random sequence (prbs).', '-', 0,
+            2**31 - 1),
         S('path_file', '', 'CNC path CSV (x, y, z [mm], optional nx, ny, nz, feed [mm/min]); '
           'empty = the sample blade section in the package share. A malformed file is refused '
           'with file, line and reason.'),
@@ -650,7 +670,8 @@ def build(values: Mapping[str, Any], previous: Build | None = None) -> Build:
     cfg = _config(GeneratorConfig, v)
     delay = cfg.start_delay
     profiles = {'step': _config(StepProfile, v, start_time=delay),
-                'sine': _config(SineProfile, v, start_time=delay)}
+                'sine': _config(SineProfile, v, start_time=delay),
+                'excitation': _config(ExcitationProfile, v, start_time=delay)}
     span = v['ramp.final'] - v['ramp.initial']
     profiles['ramp'] = (ConstantProfile(force=v['ramp.final']) if span == 0 else
                         _config(RampProfile, v, start_time=delay,
