@@ -175,7 +175,7 @@ def test_quick_cli_writes_json(tmp_path, capsys):
     assert rob['plants'] == 4
     for row in rp.ROWS:
         assert rob[row]['median'] <= rob[row]['p95']
-    assert set(rob['afsmc_beats']) == {'pid', 'pid_tuned', 'smc_sgn', 'smc_sat'}
+    assert set(rob['afsmc_beats']) == {'pid', 'pid_tuned', 'smc_sgn', 'smc_sat', 'adrc'}
     assert all(0.0 <= v <= 1.0 for v in rob['afsmc_beats'].values())
     assert len(list(plots.glob('*.png'))) == 11
     text = capsys.readouterr().out

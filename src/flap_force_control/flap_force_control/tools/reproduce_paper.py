@@ -13,8 +13,11 @@ second and RMS above 10 Hz).
 
 Options: ``--json FILE`` (machine-readable results), ``--plots DIR`` (PNG figures like the
 paper's Figs 6-13 and a robustness plot), ``--tune-pid`` (re-run the PID optimisation instead
-of using the cached gains), ``--robustness N`` (a Monte Carlo batch of N >= 200 plants with
-+-30 % perturbations), ``--tune-afsmc`` (the same for AFSMC's adaptation gains),
+of using the cached gains), ``--robustness N`` (the robustness study of
+:mod:`flap_force_control.robustness`: N >= 200 plants per set, every row on the same plants,
+paired comparisons with bootstrap 95 % intervals), ``--robustness-sets all|NAME,...`` (which
+sets: pneumatic, curvature, wear, supply, combined = the full set), ``--robustness-seed S``,
+``--bootstrap B`` (resamples), ``--tune-afsmc`` (the same for AFSMC's adaptation gains),
 ``--tune-adrc`` (the same for ADRC's bandwidths and b0 scale), ``--quick`` (short runs for
 tests). Progress goes to stderr.
 
@@ -34,6 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from flap_force_control import robustness as rb
 from flap_force_control.controllers import (
     ADRCConfig,
     AFSMCConfig,
@@ -52,6 +56,7 @@ from flap_force_control.harness import (
     run_controller,
 )
 from flap_force_control.metrics import tracking_metrics
+from flap_force_control.robustness import PERTURBED, perturbed_plants
 from flap_force_sim.params import PlantParams
 from flap_force_sim.plant import PneumaticPlant
 
@@ -67,8 +72,10 @@ __all__ = [
     'tune_pid',
     'tune_afsmc',
     'tune_adrc',
+    'PERTURBED',
     'perturbed_plants',
     'robustness',
+    'parse_sets',
     'main',
 ]
 
@@ -385,83 +392,109 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
 
 
 # --------------------------------------------------------------------------- robustness
-#: Perturbed parameters: name -> how a factor f in [1 - spread, 1 + spread] is applied.
-PERTURBED = ('dead band', 'dead volume', 'valve gain', 'valve lag', 'friction', 'supply pressure',
-             'leakage')
-
-
-def perturbed_plants(n: int, seed: int = 0, spread: float = 0.3, base: PlantParams | None = None):
-    """``n`` plants with independent uniform +-``spread`` factors on the :data:`PERTURBED` groups.
-
-    Dead band: both edges' distance from neutral; dead volume; valve gain: ``valve_area_max``;
-    valve lag: ``valve_tau``; friction: Coulomb, static and viscous together; supply
-    pressure: its gauge part; leakage: ``leak_coefficient``.
-
-    Returns
-    -------
-    (list of PlantParams, ndarray (n, 7) of factors)
-    """
-    base = base or PlantParams()
-    rng = np.random.default_rng(seed)
-    f = rng.uniform(1.0 - spread, 1.0 + spread, size=(n, len(PERTURBED)))
-    plants = []
-    for row in f:
-        db, vol, gain, lag, fr, ps, leak = row
-        plants.append(base.replace(
-            u_deadband_low=base.u_neutral - db * (base.u_neutral - base.u_deadband_low),
-            u_deadband_high=base.u_neutral + db * (base.u_deadband_high - base.u_neutral),
-            dead_volume=base.dead_volume * vol,
-            valve_area_max=base.valve_area_max * gain,
-            valve_tau=base.valve_tau * lag,
-            friction_coulomb=base.friction_coulomb * fr,
-            friction_static=base.friction_static * fr,
-            viscous=base.viscous * fr,
-            p_supply=base.p_atm + (base.p_supply - base.p_atm) * ps,
-            leak_coefficient=base.leak_coefficient * leak,
-        ))
-    return plants, f
-
-
 def robustness(n: int, seed: int = 0, experiment: Experiment = SINE, quick: bool = False,
-               gains=None, progress=None):
-    """Monte Carlo over :func:`perturbed_plants`: every row on the same batch (one run each).
+               gains=None, progress=None, sets: Sequence[str] = ('pneumatic',),
+               resamples: int = 2000):
+    """Robustness study (:mod:`flap_force_control.robustness`): every row on the same plants.
 
-    The controllers keep the nominal model (state form of the nominal plant at 60 N).
+    Each named set (:data:`~flap_force_control.robustness.SET_NAMES`) of ``n`` plants is drawn
+    with ``seed`` and run once per row in one batch with the same noise seed (paired); the
+    controllers keep the nominal model (state form of the nominal plant at 60 N) and their
+    cached gains (:data:`GAINS`, or ``gains``).
 
     Returns
     -------
     dict
-        ``{"plants": n, "experiment": name, row: {"median", "p95", "mean"}, ...,
-        "afsmc_beats": {row: share}, "adrc_beats": {row: share}, "mae": {row: list}}``
-        (``afsmc_beats`` over the paper's rows and ``pid_tuned``, ``adrc_beats`` over all).
+        The headline set -- ``combined`` (the full set) when run, else the first of ``sets``
+        -- at the top level, as before: ``{"plants": n, "experiment": name, "set": name,
+        row: {"median", "p95", "mean"}, ..., "afsmc_beats": {row: share},
+        "afsmc_beats_ci": {row: [lo, hi]}, "adrc_beats": {row: share}, "mae": {row: list},
+        "factors": ..., "mae_by_set": {set: {row: list}}}`` (``afsmc_beats`` over every other
+        row, ``adrc_beats`` likewise; ``factors`` the (n, 7) list of the pneumatic factors for
+        that set, else a dict of lists), plus ``"sets": {name: table}``
+        (:func:`~flap_force_control.robustness.summarise_set`, with bootstrap intervals) and
+        ``"bootstrap"`` (its settings).
     """
     gains = {**GAINS, **(gains or {})}
     if quick:
         experiment = replace(experiment, duration=min(experiment.duration, 0.5))
-    plants, factors = perturbed_plants(n, seed)
-    nominal = nominal_model()
-    out: dict = {'plants': n, 'experiment': experiment.name, 'spread': 0.3,
+    sets = tuple(sets)
+    controllers = {row: (_law(row), gains[row]) for row in ROWS}
+    res = rb.study(sets, n, controllers, experiment, seed=seed, resamples=resamples,
+                   nominal=nominal_model(), deadband=DEADBAND, rate_filter=RATE_FILTER,
+                   progress=progress)
+    head = 'combined' if 'combined' in res else sets[0]
+    table = res[head]['table']
+    mae = res[head]['mae']
+    out: dict = {'plants': n, 'experiment': experiment.name, 'set': head, 'spread': 0.3,
                  'perturbed': list(PERTURBED)}
-    mae = {}
     for row in ROWS:
-        t0 = time.perf_counter()
-        res = run_controller(_law(row), gains[row], plants, experiment, seed=seed, nominal=nominal,
-                             deadband=DEADBAND, rate_filter=RATE_FILTER)
-        e = res.mean_abs_error()
-        e = np.where(np.isfinite(e), e, np.inf)
-        mae[row] = e
-        out[row] = {'median': float(np.median(e)), 'p95': float(np.percentile(e, 95)),
-                    'mean': float(np.mean(e))}
-        if progress:
-            progress(f"robustness {row}: median {out[row]['median']:.3f} N, "
-                     f"p95 {out[row]['p95']:.3f} N ({time.perf_counter() - t0:.0f} s)")
-    out['afsmc_beats'] = {row: float(np.mean(mae['afsmc'] < mae[row]))
-                          for row in PLOT_ROWS if row != 'afsmc'}
+        t = table['rows'][row]
+        out[row] = {'median': t['median'], 'p95': t['p95'], 'mean': t['mean']}
+    paired = table['paired']
+    out['afsmc_beats'] = {row: paired[row]['beats'] for row in ROWS if row != 'afsmc'}
+    out['afsmc_beats_ci'] = {row: paired[row]['beats_ci'] for row in ROWS if row != 'afsmc'}
     out['adrc_beats'] = {row: float(np.mean(mae['adrc'] < mae[row]))
                          for row in ROWS if row != 'adrc'}
+    out['sets'] = {name: r['table'] for name, r in res.items()}
+    out['bootstrap'] = {'resamples': int(resamples), 'confidence': 0.95,
+                        'method': 'percentile; plants resampled with replacement (seeded numpy)'}
     out['mae'] = {row: mae[row].tolist() for row in ROWS}
-    out['factors'] = factors.tolist()
+    f = res[head]['set'].factors
+    if head == 'pneumatic':
+        out['factors'] = np.column_stack([f[k.replace(' ', '_')] for k in PERTURBED]).tolist()
+    else:
+        out['factors'] = {k: np.asarray(v).tolist() for k, v in f.items()}
+    out['mae_by_set'] = {name: {row: r['mae'][row].tolist() for row in ROWS}
+                        for name, r in res.items()}
     return out
+
+
+def parse_sets(text: str) -> tuple[str, ...]:
+    """``"all"`` or a comma-separated list of set names -> tuple of names (ValueError if bad)."""
+    if text.strip() == 'all':
+        return rb.SET_NAMES
+    names = tuple(s.strip() for s in text.split(',') if s.strip())
+    bad = [s for s in names if s not in rb.SET_NAMES]
+    if bad or not names:
+        raise ValueError(f"unknown robustness set {', '.join(bad) or repr(text)}; "
+                         f"choose all or from {','.join(rb.SET_NAMES)}")
+    return tuple(dict.fromkeys(names))
+
+
+def _ci(v) -> str:
+    return f'[{v[0]:.2f}, {v[1]:.2f}]' if v[0] is not None and math.isfinite(v[0]) else '[-]'
+
+
+def _robustness_report(rob: dict) -> str:
+    """One table per set: rows' median/p95 [CI] and AFSMC's paired comparison with each rival."""
+    lines = []
+    for name, t in rob['sets'].items():
+        ranges = '; '.join(f"{k} {v['min']:.4g}..{v['max']:.4g}" for k, v in t['ranges'].items()
+                           if v['min'] is not None)
+        lines.append(f"\nRobustness set {name!r}: {t['plants']} plants (seed {t['seed']}), "
+                     f"{t['experiment']}; {t['infeasible']} with a force ceiling below the "
+                     f"reference")
+        lines.append(f'  drawn: {ranges}')
+        head = (f"  {'row':10s} {'median':>7s} {'mean':>7s} {'p95':>7s} {'p95 95 % CI':>14s} "
+                f"{'div':>4s} | {'AFSMC better':>12s} {'95 % CI':>14s} "
+                f"{'mean(e_row - e_afsmc)':>22s} {'95 % CI':>16s}")
+        lines.append(head)
+        for row in ROWS:
+            r = t['rows'][row]
+            left = (f"  {row:10s} {r['median']:7.3f} {r['mean']:7.3f} {r['p95']:7.3f} "
+                    f"{_ci(r['p95_ci']):>14s} {r['diverged']:4d} |")
+            if row == 'afsmc':
+                lines.append(left + '  (reference)')
+                continue
+            p = t['paired'][row]
+            md = p['mean_diff']
+            mds = f'{md:+.3f} N' if math.isfinite(md) else 'n/a (diverged)'
+            mci = (f"[{p['mean_diff_ci'][0]:+.3f}, {p['mean_diff_ci'][1]:+.3f}]"
+                   if math.isfinite(md) else '[-]')
+            lines.append(left + f" {100 * p['beats']:11.1f} % {_ci(p['beats_ci']):>14s} "
+                         f'{mds:>22s} {mci:>16s}')
+    return '\n'.join(lines)
 
 
 # --------------------------------------------------------------------------- output
@@ -556,14 +589,17 @@ def _plots(results: dict, outdir: str, rob: dict | None) -> list[str]:
             plt.close(fig)
             files.append(name)
     if rob is not None:
-        fig, ax = plt.subplots(figsize=(7, 4))
-        data = [np.asarray(rob['mae'][r]) for r in ROWS]
-        ax.boxplot([d[np.isfinite(d)] for d in data], whis=(5, 95), showfliers=True)
-        ax.set_xticks(range(1, len(ROWS) + 1), [titles[r] for r in ROWS])
-        ax.set_yscale('log')
-        ax.set_ylabel('mean |e| [N]')
-        ax.set_title(f"Robustness: {rob['plants']} plants, +-30 % perturbations "
-                     f"({rob['experiment']})")
+        names = list(rob['mae_by_set'])
+        fig, axes = plt.subplots(len(names), 1, figsize=(7, 2.6 * len(names) + 0.6),
+                                 squeeze=False)
+        for ax, name in zip(axes[:, 0], names, strict=True):
+            data = [np.asarray(rob['mae_by_set'][name][r]) for r in ROWS]
+            ax.boxplot([d[np.isfinite(d)] for d in data], whis=(5, 95), showfliers=True)
+            ax.set_xticks(range(1, len(ROWS) + 1), [titles[r] for r in ROWS])
+            ax.set_yscale('log')
+            ax.set_ylabel('mean |e| [N]')
+            ax.set_title(f"{name}: {rob['plants']} plants ({rob['experiment']})", fontsize=9)
+        fig.suptitle('Robustness: mean |e| per plant (whiskers 5-95 %)')
         fig.tight_layout()
         name = os.path.join(outdir, 'robustness.png')
         fig.savefig(name, dpi=110)
@@ -586,7 +622,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--tune-adrc', action='store_true',
                     help="re-tune ADRC's wc, wo, b0_scale instead of using the cache")
     ap.add_argument('--robustness', type=int, metavar='N', default=0,
-                    help='also run N >= 200 perturbed plants (+-30 %%) as one batch')
+                    help='also run the robustness study: N >= 200 plants per set, one batch each')
+    ap.add_argument('--robustness-sets', metavar='SETS', default='all',
+                    help='plant sets of the study: all (default) or a comma-separated list of '
+                         f"{','.join(rb.SET_NAMES)} (combined is the full set)")
+    ap.add_argument('--robustness-seed', type=int, default=0, metavar='S',
+                    help='seed of the plant draws and of the noise (default 0)')
+    ap.add_argument('--bootstrap', type=int, default=2000, metavar='B',
+                    help='bootstrap resamples of the 95 %% intervals (default 2000, >= 100)')
     ap.add_argument('--robustness-experiment', choices=('sine', 'step'), default='sine')
     ap.add_argument('--quick', action='store_true', help='short runs (tests, smoke checks)')
     args = ap.parse_args(argv)
@@ -596,6 +639,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error('--robustness needs N >= 200 (smaller N only with --quick)')
     if args.robustness < 0:
         ap.error('--robustness must be >= 0')
+    if args.bootstrap < 100:
+        ap.error('--bootstrap must be >= 100')
+    try:
+        sets = parse_sets(args.robustness_sets)
+    except ValueError as exc:
+        ap.error(str(exc))
     t0 = time.perf_counter()
     gains = dict(GAINS)
     if args.tune_pid:
@@ -622,14 +671,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     rob = None
     if args.robustness:
         exp = SINE if args.robustness_experiment == 'sine' else STEP
-        rob = robustness(args.robustness, experiment=exp, quick=args.quick, gains=gains,
-                         progress=_eprint)
-        print(f"\nRobustness: {rob['plants']} plants, +-30 % on {', '.join(PERTURBED)} "
-              f"({rob['experiment']}); mean |e| [N]")
-        for row in ROWS:
-            print(f"  {row:10s} median {rob[row]['median']:7.3f}  p95 {rob[row]['p95']:7.3f}")
-        print('  AFSMC better than: '
-              + ', '.join(f'{r} on {100 * s:.1f} %' for r, s in rob['afsmc_beats'].items()))
+        rob = robustness(args.robustness, seed=args.robustness_seed, experiment=exp,
+                         quick=args.quick, gains=gains, progress=_eprint, sets=sets,
+                         resamples=args.bootstrap)
+        print(_robustness_report(rob))
+        print(f"\nHeadline ({rob['set']} set, {rob['plants']} plants, {rob['experiment']}): "
+              f"AFSMC p95 {rob['afsmc']['p95']:.3f} N; AFSMC better than "
+              + ', '.join(f"{r} on {100 * v:.1f} % {_ci(rob['afsmc_beats_ci'][r])}"
+                          for r, v in rob['afsmc_beats'].items()))
         print('  ADRC better than: '
               + ', '.join(f'{r} on {100 * s:.1f} %' for r, s in rob['adrc_beats'].items()))
     if args.plots:
@@ -647,7 +696,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             },
         }
         if rob is not None:
-            doc['robustness'] = {k: v for k, v in rob.items() if k not in ('mae', 'factors')}
+            doc['robustness'] = {k: v for k, v in rob.items()
+                                 if k not in ('mae', 'factors', 'mae_by_set')}
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(_clean(doc), fh, indent=2, allow_nan=False)
         _eprint(f'wrote {args.json}')
