@@ -32,6 +32,7 @@ setup(
             'metrics = flap_force_control.nodes.metrics_node:main',
             'setpoint_generator = flap_force_control.nodes.setpoint_node:main',
             'reproduce_paper = flap_force_control.tools.reproduce_paper:main',
+            'tune_gains = flap_force_control.tools.tune_gains:main',
         ],
     },
 )
