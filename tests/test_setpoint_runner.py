@@ -81,7 +81,8 @@ def test_config_specs_take_their_defaults_from_the_dataclasses():
     assert b.profiles['step'] == StepProfile() and b.profiles['sine'] == SineProfile()
     assert b.path_setpoint.strategy == ForceStrategy()
     assert b.path_setpoint.model.params == ContactParams()
-    assert {s.name for s in CONFIG_SPECS[PathSetpoint]} == {'smooth_length', 'min_concave_ratio'}
+    assert {s.name for s in CONFIG_SPECS[PathSetpoint]} == {
+        'smooth_length', 'min_concave_ratio', 'shaping', 'shaping_margin', 'shaping_tolerance'}
 
 
 def test_build_maps_names_onto_fields():

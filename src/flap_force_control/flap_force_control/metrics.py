@@ -26,7 +26,14 @@ Definitions, for samples ``k = 0 .. n-1`` at times ``t_k`` (non-decreasing) [s]:
   state of a constant input ``u_0``, so a constant offset (e.g. the valve's 5 V neutral)
   produces no start-up transient. NaN when ``fs <= 2 hf_cutoff_hz`` or the rate cannot
   be estimated;
-* ``saturation_fraction = (1/n) sum_k limited_k`` [-] (NaN when ``limited`` is not given).
+* ``saturation_fraction = (1/n) sum_k limited_k`` [-] (NaN when ``limited`` is not given);
+* process error ``p_k = y_k - P(s_k)`` [N] along a path: the force against the UNSHAPED
+  process target ``P`` at the arc length ``s_k`` reached at ``t_k`` (the strategy's force from
+  the contact model in ``[f_min, f_max]``, before the reference filter, its rate and
+  acceleration limits and the preview shaping), apart from the tracking error against the
+  published setpoint: :func:`process_error` gives its ``rms``, ``max`` (of ``|p|``) and
+  ``mean_abs`` [N]; :func:`process_error_from_arc_length` first holds the setpoints' arc
+  length onto the force stamps (:func:`align_by_time`).
 
 All functions check their inputs and raise :class:`ValueError` with a message naming the
 problem (mismatched lengths, non-monotone or non-finite time, non-finite data).
@@ -50,6 +57,9 @@ __all__ = [
     'MetricsAccumulator',
     'WindowedMetrics',
     'align_by_time',
+    'ProcessErrorResult',
+    'process_error',
+    'process_error_from_arc_length',
     'combine_metrics',
     'preload',
 ]
@@ -863,3 +873,91 @@ def align_by_time(t_a, a, t_b, b):
     j = np.searchsorted(t_a, t_b, side='right') - 1
     keep = j >= 0
     return t_b[keep], a[j[keep]], b[keep]
+
+
+# --------------------------------------------------------------------------------------
+# process error (against the unshaped process target along a path)
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ProcessErrorResult:
+    """Force against the unshaped process target.
+
+    Attributes
+    ----------
+    rms : float
+        Root-mean-square process error [N].
+    max : float
+        Largest absolute process error [N].
+    mean_abs : float
+        Mean absolute process error [N].
+    samples : int
+        Number of samples [-] (0: every figure NaN).
+    """
+
+    rms: float
+    max: float
+    mean_abs: float
+    samples: int
+
+    def to_dict(self) -> dict:
+        """Plain ``dict`` (NaN for no samples), e.g. ``summary.json``'s ``process_error``."""
+        return asdict(self)
+
+
+def process_error(target, measured) -> ProcessErrorResult:
+    """Process-error figures of samples ``y_k`` against process targets ``P_k``.
+
+    Parameters
+    ----------
+    target : array_like, shape (n,)
+        Unshaped process target at each sample [N].
+    measured : array_like, shape (n,)
+        Measured force [N].
+
+    Returns
+    -------
+    ProcessErrorResult
+
+    Raises
+    ------
+    ValueError
+        Mismatched lengths or non-finite values.
+    """
+    y = _as_1d('measured', measured)
+    p = _as_1d('target', target, y.size)
+    if y.size == 0:
+        nan = float('nan')
+        return ProcessErrorResult(nan, nan, nan, 0)
+    e = y - p
+    return ProcessErrorResult(float(np.sqrt(np.mean(e * e))), float(np.max(np.abs(e))),
+                              float(np.mean(np.abs(e))), int(y.size))
+
+
+def process_error_from_arc_length(t_setpoint, arc_length_mm, t_force, force,
+                                  target_of_s) -> ProcessErrorResult:
+    """Process error of a recorded run from the setpoints' arc length.
+
+    The arc length of the latest setpoint before each force sample (:func:`align_by_time`)
+    gives the process target there, ``target_of_s(s)``.
+
+    Parameters
+    ----------
+    t_setpoint : array_like, shape (m,)
+        Setpoint stamps [s], non-decreasing.
+    arc_length_mm : array_like, shape (m,)
+        Their arc length along the path [mm].
+    t_force : array_like, shape (n,)
+        Force stamps [s], non-decreasing.
+    force : array_like, shape (n,)
+        Measured force [N].
+    target_of_s : callable
+        Unshaped process target at arc lengths [m] -> [N] (vectorised), e.g.
+        :meth:`flap_force_control.setpoint.PathSetpoint.target_force`.
+
+    Returns
+    -------
+    ProcessErrorResult
+        Over the force samples from the first setpoint on.
+    """
+    _, s_mm, y = align_by_time(t_setpoint, arc_length_mm, t_force, force)
+    return process_error(np.asarray(target_of_s(np.asarray(s_mm) * 1e-3), dtype=float), y)

@@ -39,6 +39,24 @@ Unsaturated it is ``x'' + 2 w x' + w^2 x = w^2 r`` (double pole at ``-w``); ``|v
 rate_max`` and ``|a| <= accel_max`` hold by construction, ``v`` is continuous, and
 ``a`` is continuous wherever ``r`` is. Its lag on a ramp is ``2/w``; the ``preview``
 of :class:`PathSetpoint` can compensate it.
+
+Preview shaping (:func:`shape_preview`, ``PathSetpoint(shaping='preview')``): instead of
+chasing the target with a causal filter, the whole upcoming target ``F_t(t)`` (known from the
+path and the feed) is made feasible for the actuator with a backward then a forward
+rate-limited pass and a centred moving average::
+
+    backward  x_k = clip(F_t,k, x_{k+1} - r_up(x_{k+1}) dt, x_{k+1} + r_dn(x_{k+1}) dt)
+    forward   y_k = clip(x_k,  y_{k-1} - r_dn(y_{k-1}) dt, y_{k-1} + r_up(y_{k-1}) dt)
+    average   F_k = mean of y over [t_k - T/2, t_k + T/2],  T = (max r_up + max r_dn) / a_max
+
+The backward pass starts every rise and fall early enough to arrive on time (it looks ahead
+by the time the actuator needs), the forward pass only repairs the start, and the average
+(width ``T``, non-causal, so no lag) bounds the acceleration by ``a_max`` without exceeding
+the rate limits. ``r_up(F)``, ``r_dn(F)`` [N/s] and ``a_max`` [N/s^2] are the actuator's
+(:class:`ActuatorLimits`, from an offline run of the plant model with the valve fully open
+and fully closed: :func:`actuator_limits_from_plant`) times a margin for the controller.
+Where the shaped force leaves the target by more than a tolerance the path asks more than the
+actuator gives; :func:`feed_override_needed` finds the feed override that makes it feasible.
 """
 
 from __future__ import annotations
@@ -68,7 +86,16 @@ __all__ = [
     'filter_offline',
     'PathSetpoint',
     'smoothstep5',
+    'ActuatorLimits',
+    'actuator_limits_from_plant',
+    'shape_preview',
+    'shaping_deviation',
+    'feed_override_needed',
+    'SHAPING_MODES',
 ]
+
+#: Values of ``PathSetpoint(shaping=...)``: off (reference filter only) or preview.
+SHAPING_MODES = ('off', 'preview')
 
 
 def _out(x):
@@ -545,8 +572,314 @@ def filter_offline(r, dt: float, limits: ForceLimits | None = None, x0=None, v0:
 
 
 # --------------------------------------------------------------------------------------
+# preview shaping: what the pneumatics can follow
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ActuatorLimits(_Config):
+    """Largest force rates and acceleration the actuator gives, by force level.
+
+    ``rate_up[i]`` and ``rate_down[i]`` (both > 0) apply at ``force[i]`` (increasing);
+    between grid points they are interpolated linearly, outside held.
+    """
+
+    force: tuple = (0.0, 200.0)        # force grid [N], increasing
+    rate_up: tuple = (2000.0, 2000.0)  # largest dF/dt at each force, valve fully open [N/s]
+    rate_down: tuple = (500.0, 500.0)  # largest -dF/dt at each force, valve exhausting [N/s]
+    accel: float = 1e5                 # largest |d2F/dt2| [N/s^2]
+
+    def validate(self):
+        """Return None when valid, otherwise the reason (str)."""
+        try:
+            f = np.asarray(self.force, dtype=float)
+            up = np.asarray(self.rate_up, dtype=float)
+            dn = np.asarray(self.rate_down, dtype=float)
+        except (TypeError, ValueError):
+            return 'force, rate_up and rate_down must be sequences of numbers'
+        if f.ndim != 1 or f.size < 2 or up.shape != f.shape or dn.shape != f.shape:
+            return 'force, rate_up and rate_down need the same length, at least 2'
+        if not (np.all(np.isfinite(f)) and np.all(np.diff(f) > 0)):
+            return 'force must be finite and increasing'
+        if not (np.all(np.isfinite(up)) and np.all(up > 0)
+                and np.all(np.isfinite(dn)) and np.all(dn > 0)):
+            return 'rate_up and rate_down must be finite and > 0 N/s'
+        if isinstance(self.accel, bool) or not (isinstance(self.accel, Real)
+                                                and math.isfinite(self.accel) and self.accel > 0):
+            return f'accel must be finite and > 0 N/s^2, got {self.accel!r}'
+        return None
+
+    def scaled(self, margin: float) -> 'ActuatorLimits':
+        """Return the same limits times ``margin`` [-] (rates and acceleration)."""
+        if not (math.isfinite(margin) and margin > 0):
+            raise ValueError(f'margin must be finite and > 0, got {margin!r}')
+        return ActuatorLimits(tuple(self.force), tuple(margin * np.asarray(self.rate_up)),
+                              tuple(margin * np.asarray(self.rate_down)), margin * self.accel)
+
+    def rates_at(self, F):
+        """``(rate_up, rate_down)`` at forces F [N] -> ([N/s], [N/s])."""
+        F = np.asarray(F, dtype=float)
+        return (_out(np.interp(F, self.force, self.rate_up)),
+                _out(np.interp(F, self.force, self.rate_down)))
+
+
+def _bang_rates(F, dt, grid):
+    """Secant rate of a monotone force run F (sampled at dt) at each force of ``grid``."""
+    F = np.maximum.accumulate(F) if F[-1] >= F[0] else np.minimum.accumulate(F)
+    t = np.arange(F.size) * dt
+    inc = F[-1] >= F[0]
+    Fi, ti = (F, t) if inc else (F[::-1], t[::-1])
+    Fi, idx = np.unique(Fi, return_index=True)
+    ti = ti[idx]
+    half = 0.5 * (grid[1] - grid[0])
+    lo = np.interp(grid - half, Fi, ti)
+    hi = np.interp(grid + half, Fi, ti)
+    return 2.0 * half / np.maximum(np.abs(hi - lo), dt)
+
+
+def actuator_limits_from_plant(params=None, f_lo: float = 5.0, f_hi: float = 150.0,
+                               step: float = 5.0, dt: float = 2e-4) -> ActuatorLimits:
+    """Actuator limits from offline runs of the plant model, valve fully open and closed.
+
+    Derivation: the plant (:class:`flap_force_sim.plant.PneumaticPlant`, noise off) starts
+    touching at ``f_lo`` and runs with the valve fully open (``u_max``: supply into the
+    chamber) until the force passes ``f_hi``; a second run starts at ``f_hi`` with the valve
+    fully exhausting (``u_min``) until it falls below ``f_lo``. The largest rise rate at a
+    force ``F`` is the secant ``step / (t(F + step/2) - t(F - step/2))`` of the first run (so
+    the slide's ringing does not count as rate), the fall rate that of the second. These
+    contain everything the model has: valve flow at supply, orifice choking, chamber volume,
+    slide friction and the contact stiffness. The acceleration limit is the largest rise
+    rate divided by the time the open run takes to reach it from rest (valve lag, chamber
+    filling).
+
+    Parameters
+    ----------
+    params : PlantParams, optional
+        The plant model; default nominal.
+    f_lo, f_hi : float
+        Force band [N], 0 < f_lo < f_hi.
+    step : float
+        Force grid step and secant width [N], > 0.
+    dt : float
+        Sample period of the runs [s].
+
+    Returns
+    -------
+    ActuatorLimits
+    """
+    import dataclasses
+
+    from flap_force_sim.params import PlantParams
+    from flap_force_sim.plant import PneumaticPlant
+
+    if not (0 < f_lo < f_hi and step > 0 and dt > 0):
+        raise ValueError(f'need 0 < f_lo < f_hi, step > 0, dt > 0; got {f_lo}, {f_hi}, '
+                         f'{step}, {dt}')
+    p = dataclasses.replace(params or PlantParams(), sensor_noise_rms=0.0)
+    pl = PneumaticPlant(p, seed=0, backend='python')
+
+    def run(F0, u, stop):
+        pl.reset(force=F0)
+        out = [float(pl.true_force[0])]
+        for _ in range(int(1.0 / dt)):
+            pl.step(u, dt)
+            out.append(float(pl.true_force[0]))
+            if stop(out[-1]):
+                break
+        return np.asarray(out)
+
+    up = run(f_lo, p.u_max, lambda F: F > f_hi + step)
+    dn = run(f_hi, p.u_min, lambda F: F < f_lo - step)
+    grid = np.arange(f_lo, f_hi + 0.5 * step, step)
+    r_up = _bang_rates(up, dt, grid)
+    r_dn = _bang_rates(dn, dt, grid)
+    if up[-1] < f_hi or dn[-1] > f_lo:
+        raise ValueError(f'the plant does not span {f_lo}..{f_hi} N with the valve fully '
+                         f'open and closed (reached {up[-1]:.1f} and {dn[-1]:.1f} N)')
+    k_peak = int(np.argmax(np.gradient(up, dt)))
+    accel = float(np.max(r_up) / max(k_peak * dt, dt))
+    return ActuatorLimits(tuple(grid.tolist()), tuple(r_up.tolist()), tuple(r_dn.tolist()),
+                          accel)
+
+
+def _rate_tables(limits: ActuatorLimits, dt: float):
+    f = np.asarray(limits.force, dtype=float)
+    lo, hi = float(f[0]), float(f[-1])
+    n = max(2, int(math.ceil(hi - lo)) + 1)
+    grid = np.linspace(lo, hi, n)
+    up = np.interp(grid, f, limits.rate_up) * dt
+    dn = np.interp(grid, f, limits.rate_down) * dt
+    return lo, (n - 1) / (hi - lo), n - 1, up.tolist(), dn.tolist()
+
+
+def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = None):
+    """Make a sampled force target feasible for the actuator, looking ahead (module docstring).
+
+    Parameters
+    ----------
+    target : array_like, shape (N,)
+        Target force at ``t_k = k dt`` [N], the whole upcoming window.
+    dt : float
+        Sample period [s], > 0.
+    limits : ActuatorLimits
+        Rate and acceleration limits (already times any margin).
+    x0 : float, optional
+        Force at ``t_0`` [N]; default the shaped value (no constraint at the start).
+
+    Returns
+    -------
+    (F, dF, ddF) : tuple of ndarray, shape (N,)
+        Shaped force [N], rate [N/s] and acceleration [N/s^2]:
+        ``r_dn(F) <= -dF/dt``, ``dF/dt <= r_up(F)`` (up to the interpolation of the limits
+        between grid forces) and ``|d2F/dt2| <= accel``; equal to ``target`` where the
+        target itself respects them (away from its kinks, which the average rounds over
+        ``T``).
+    """
+    r = np.asarray(target, dtype=float).reshape(-1)
+    if not dt > 0:
+        raise ValueError(f'dt must be > 0, got {dt!r}')
+    if r.size == 0 or not np.all(np.isfinite(r)):
+        raise ValueError('target must be a non-empty array of finite forces')
+    lo, scale, top, up, dn = _rate_tables(limits, dt)
+
+    def idx(x):
+        i = int((x - lo) * scale + 0.5)
+        return 0 if i < 0 else (top if i > top else i)
+
+    rl = r.tolist()
+    n = len(rl)
+    x = [0.0] * n
+    x[-1] = rl[-1]
+    for k in range(n - 2, -1, -1):
+        nxt = x[k + 1]
+        i = idx(nxt)
+        v = rl[k]
+        lo_k, hi_k = nxt - up[i], nxt + dn[i]
+        x[k] = lo_k if v < lo_k else (hi_k if v > hi_k else v)
+    y = x
+    if x0 is not None:
+        y = [0.0] * n
+        y[0] = float(x0)
+        for k in range(1, n):
+            prev = y[k - 1]
+            i = idx(prev)
+            v = x[k]
+            lo_k, hi_k = prev - dn[i], prev + up[i]
+            y[k] = lo_k if v < lo_k else (hi_k if v > hi_k else v)
+    y = np.asarray(y)
+    T = (max(up) + max(dn)) / dt / limits.accel
+    m = int(round(T / dt))
+    if m >= 2:
+        # centred moving average over m samples (edges: the end values held)
+        pad = np.concatenate((np.full(m, y[0]), y, np.full(m, y[-1])))
+        c = np.concatenate(([0.0], np.cumsum(pad)))
+        a = m // 2
+        start = np.arange(n) + m - a
+        F = (c[start + m] - c[start]) / m
+    else:
+        F = y
+    dF = np.gradient(F, dt) if n > 1 else np.zeros(1)
+    ddF = np.gradient(dF, dt) if n > 1 else np.zeros(1)
+    return F, dF, ddF
+
+
+def shaping_deviation(target_of_tau, tau_end: float, feed_override: float,
+                      limits: ActuatorLimits, samples: int = 20000):
+    """Largest ``|shaped - target|`` of a path run at a feed override.
+
+    Parameters
+    ----------
+    target_of_tau : callable
+        Target force at path time ``tau`` [s] at the file's feed (vectorised) -> [N].
+    tau_end : float
+        Path duration at the file's feed [s].
+    feed_override : float
+        Factor on the feed [-], > 0: the target in time is ``target_of_tau(k t)``.
+    limits : ActuatorLimits
+    samples : int
+        Samples over the run (the period is the run time divided by this).
+
+    Returns
+    -------
+    (deviation, tau_at) : (float, float)
+        Largest deviation [N] and the path time (at the file's feed) where it is [s].
+    """
+    k = float(feed_override)
+    T = tau_end / k
+    dt = max(T / samples, 1e-4)
+    t = np.arange(int(math.ceil(T / dt)) + 1) * dt
+    target = np.asarray(target_of_tau(np.minimum(t * k, tau_end)), dtype=float)
+    F, _, _ = shape_preview(target, dt, limits)
+    d = np.abs(F - target)
+    i = int(np.argmax(d))
+    return float(d[i]), float(t[i] * k)
+
+
+def feed_override_needed(target_of_tau, tau_end: float, feed_override: float,
+                         limits: ActuatorLimits, tolerance: float, *, lowest: float = 1e-3,
+                         iterations: int = 14):
+    """Feed override at which the shaped path stays within ``tolerance`` of the target.
+
+    Slowing the feed by ``c`` divides every force rate the path asks by ``c`` and every
+    acceleration by ``c^2``; the shaped force's deviation from the target therefore falls
+    with the override, and a bisection on it (``iterations`` halvings of the log interval
+    between ``lowest`` and ``feed_override``) finds the largest override that is feasible.
+
+    Parameters
+    ----------
+    target_of_tau, tau_end, limits
+        As for :func:`shaping_deviation`.
+    feed_override : float
+        The override in use [-].
+    tolerance : float
+        Largest admissible deviation of the shaped force from the target [N], > 0.
+    lowest : float
+        Smallest override considered [-].
+    iterations : int
+        Bisection steps.
+
+    Returns
+    -------
+    dict
+        ``feasible`` (bool, at ``feed_override``), ``feed_override_needed`` (the override
+        in use when feasible, else the largest feasible one found, ``lowest`` when none
+        is), ``max_deviation`` [N] at ``feed_override`` and ``at_path_time`` [s, file's
+        feed] where it is.
+    """
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f'tolerance must be finite and > 0 N, got {tolerance!r}')
+    dev, tau = shaping_deviation(target_of_tau, tau_end, feed_override, limits)
+    out = {'feasible': dev <= tolerance, 'feed_override_needed': float(feed_override),
+           'max_deviation': dev, 'at_path_time': tau}
+    if dev <= tolerance:
+        return out
+    lo, hi = math.log(lowest), math.log(feed_override)
+    if shaping_deviation(target_of_tau, tau_end, lowest, limits)[0] > tolerance:
+        out['feed_override_needed'] = float(lowest)
+        return out
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if shaping_deviation(target_of_tau, tau_end, math.exp(mid), limits)[0] <= tolerance:
+            lo = mid
+        else:
+            hi = mid
+    out['feed_override_needed'] = float(math.exp(lo))
+    return out
+
+
+# --------------------------------------------------------------------------------------
 # path setpoint
 # --------------------------------------------------------------------------------------
+_ACTUATOR_CACHE = {}
+
+
+def _nominal_actuator(f_lo, f_hi):
+    key = (float(f_lo), float(f_hi))
+    if key not in _ACTUATOR_CACHE:
+        hi = min(float(f_hi), 170.0)   # about what the nominal plant reaches at 7 bar
+        lo = min(max(float(f_lo), 2.0), hi - 10.0)
+        _ACTUATOR_CACHE[key] = actuator_limits_from_plant(None, lo, hi)
+    return _ACTUATOR_CACHE[key]
+
+
 def _moving_average(s, y, length):
     """Centred moving average of y(s) over ``length`` (window shrinks at the ends).
 
@@ -603,12 +936,28 @@ class PathSetpoint:
         Length of a centred moving average of the limited target along the path [m],
         0 = off. About the contact-patch length (2a, 2-4 mm) mimics the averaging of
         the real contact and removes the spline's ringing at curvature jumps.
+    shaping : {'off', 'preview'}
+        ``preview``: the setpoint is the target shaped with preview for the actuator
+        (:func:`shape_preview`, module docstring) at the feed in use, published as it is
+        (no reference filter, no ``preview`` lead: the shaping looks ahead itself); ``off``:
+        the reference filter chases the previewed target.
+    shaping_margin : float
+        Share of the actuator's rates and acceleration the shaping uses [-], in (0, 1]
+        (the rest is the controller's headroom).
+    shaping_tolerance : float
+        The path counts as feasible where the shaped force stays within this of the
+        target [N], > 0; elsewhere :meth:`feasibility` reports the feed override needed.
+    actuator : ActuatorLimits, optional
+        The actuator's limits; default :func:`actuator_limits_from_plant` of the nominal
+        plant over ``[f_min, f_max]`` (computed on first use, about 0.3 s).
     """
 
     def __init__(self, path: PolishPath, model: ContactModel | None = None,
                  strategy: ForceStrategy | None = None, limits: ForceLimits | None = None,
                  *, feed: float | None = None, start_time: float = 0.0, preview: float = 0.0,
-                 dt: float = 1e-3, min_concave_ratio: float = 1.25, smooth_length: float = 0.0):
+                 dt: float = 1e-3, min_concave_ratio: float = 1.25, smooth_length: float = 0.0,
+                 shaping: str = 'off', shaping_margin: float = 0.5,
+                 shaping_tolerance: float = 2.0, actuator: ActuatorLimits | None = None):
         if not isinstance(path, PolishPath):
             raise TypeError('path must be a PolishPath')
         for n, v in (('start_time', start_time), ('preview', preview), ('dt', dt)):
@@ -620,6 +969,22 @@ class PathSetpoint:
             raise ValueError(f'dt must be in (0, 0.1] s, got {dt!r}')
         if not (math.isfinite(smooth_length) and smooth_length >= 0):
             raise ValueError(f'smooth_length must be finite and >= 0 m, got {smooth_length!r}')
+        if shaping not in SHAPING_MODES:
+            raise ValueError(f"shaping must be one of {', '.join(SHAPING_MODES)}, got "
+                             f'{shaping!r}')
+        if not (math.isfinite(shaping_margin) and 0 < shaping_margin <= 1):
+            raise ValueError(f'shaping_margin must be in (0, 1], got {shaping_margin!r}')
+        if not (math.isfinite(shaping_tolerance) and shaping_tolerance > 0):
+            raise ValueError(f'shaping_tolerance must be finite and > 0 N, got '
+                             f'{shaping_tolerance!r}')
+        if actuator is not None and not isinstance(actuator, ActuatorLimits):
+            raise TypeError('actuator must be an ActuatorLimits')
+        self.shaping = shaping
+        self.shaping_margin = float(shaping_margin)
+        self.shaping_tolerance = float(shaping_tolerance)
+        self._actuator = actuator
+        self._shaped = {}
+        self._feasibility = {}
         self.path = path
         self.model = ContactModel() if model is None else model
         self.strategy = ForceStrategy() if strategy is None else strategy
@@ -648,9 +1013,99 @@ class PathSetpoint:
         settle = 10.0 / L.bandwidth + (L.f_max - L.f_min) / L.rate_max
         n = int(math.ceil((self.duration + settle) / self.dt)) + 1
         self._t_grid = np.arange(n) * self.dt
-        s_prev = np.interp(self._t_grid + self.preview, t_tab, s_tab)
-        r = np.interp(s_prev, s, self._F_target)
-        self._F, self._dF, self._ddF = filter_offline(r, self.dt, self.limits)
+        if self.shaping == 'preview':
+            tau, F, dF, ddF = self.shaped(1.0)
+            self._F = np.interp(self._t_grid, tau, F)
+            self._dF = np.interp(self._t_grid, tau, dF)
+            self._ddF = np.interp(self._t_grid, tau, ddF)
+        else:
+            s_prev = np.interp(self._t_grid + self.preview, t_tab, s_tab)
+            r = np.interp(s_prev, s, self._F_target)
+            self._F, self._dF, self._ddF = filter_offline(r, self.dt, self.limits)
+
+    # ------------------------------------------------------------ preview shaping
+    @property
+    def actuator(self) -> ActuatorLimits:
+        """The actuator's limits (derived from the nominal plant on first use)."""
+        if self._actuator is None:
+            self._actuator = _nominal_actuator(self.limits.f_min, self.limits.f_max)
+        return self._actuator
+
+    @property
+    def shaping_limits(self) -> ActuatorLimits:
+        """The actuator's limits times ``shaping_margin``: what the shaping uses."""
+        return self.actuator.scaled(self.shaping_margin)
+
+    def path_time(self, s):
+        """Time to reach arc length s at the file's feed [s] (``tau(s)``)."""
+        return _out(np.interp(np.asarray(s, dtype=float), self._s, self._t_tab))
+
+    def _target_of_tau(self, tau):
+        return np.interp(np.interp(tau, self._t_tab, self._s), self._s, self._F_target)
+
+    def shaped(self, feed_override: float = 1.0):
+        """Return the target shaped with preview for a run at ``feed_override`` (cached).
+
+        Parameters
+        ----------
+        feed_override : float
+            Factor on the feed [-], > 0.
+
+        Returns
+        -------
+        (tau, F, dF, ddF) : tuple of ndarray
+            Path time at the file's feed [s] (``t feed_override``, t the time since the
+            path start) and the shaped force [N], its rate [N/s] and acceleration [N/s^2]
+            in real time at that feed.
+        """
+        k = float(feed_override)
+        if not (math.isfinite(k) and k > 0):
+            raise ValueError(f'feed_override must be finite and > 0, got {feed_override!r}')
+        hit = self._shaped.get(k)
+        if hit is None:
+            T = self.duration / k
+            n = int(math.ceil(T / self.dt)) + 1
+            t = np.arange(n) * self.dt
+            tau = np.minimum(t * k, self.duration)
+            F, dF, ddF = shape_preview(self._target_of_tau(tau), self.dt, self.shaping_limits)
+            if len(self._shaped) > 8:
+                self._shaped.clear()
+            hit = self._shaped[k] = (t * k, F, dF, ddF)
+        return hit
+
+    def shaped_at(self, s, feed_override: float = 1.0):
+        """Shaped setpoint ``(F, dF, ddF)`` at arc length s [m] for ``feed_override``."""
+        tau, F, dF, ddF = self.shaped(feed_override)
+        x = np.interp(np.asarray(s, dtype=float), self._s, self._t_tab)
+        return (_out(np.interp(x, tau, F)), _out(np.interp(x, tau, dF)),
+                _out(np.interp(x, tau, ddF)))
+
+    def feasibility(self, feed_override: float = 1.0) -> dict:
+        """Whether the actuator can follow the path at ``feed_override``, and what would.
+
+        Returns
+        -------
+        dict
+            ``path_feasible`` (bool), ``feed_override_needed`` [-] (the override in use
+            when feasible; else the largest at which the shaped force stays within
+            ``shaping_tolerance`` of the target: :func:`feed_override_needed`),
+            ``shaping_max_deviation`` [N] and ``shaping_deviation_at_mm`` (arc length of
+            the largest deviation) [mm]; with the shaping's limits (``shaping_margin``
+            of the actuator's).
+        """
+        k = float(feed_override)
+        hit = self._feasibility.get(k)
+        if hit is None:
+            r = feed_override_needed(self._target_of_tau, self.duration, k,
+                                     self.shaping_limits, self.shaping_tolerance)
+            at = float(np.interp(r['at_path_time'], self._t_tab, self._s))
+            hit = self._feasibility[k] = {
+                'path_feasible': bool(r['feasible']),
+                'feed_override_needed': r['feed_override_needed'],
+                'shaping_max_deviation': r['max_deviation'],
+                'shaping_deviation_at_mm': at / MM,
+            }
+        return dict(hit)
 
     # ----------------------------------------------------------- target along s
     def target_force(self, s):

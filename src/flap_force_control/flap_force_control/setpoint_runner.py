@@ -59,6 +59,7 @@ from flap_force_sim.contact import ContactModel, ContactParams
 from .excitation import EXCITATION_KINDS, ExcitationProfile
 from .path import MM, PolishPath, ProgressTracker
 from .setpoint import (
+    SHAPING_MODES,
     ConstantProfile,
     ForceLimits,
     ForceStrategy,
@@ -253,6 +254,7 @@ class SetpointRunner:
         self.path_distance = math.nan  # distance of the latest position from the path [m]
         self.positions_used = 0
         self._seeded = False    # the filter has a state to continue from
+        self._locked = False    # preview shaping: the output is on the shaped trajectory
 
     # ---------------------------------------------------------------------------- configuration
     @property
@@ -283,6 +285,7 @@ class SetpointRunner:
         old_path = self.ps.path
         self.ps = path_setpoint
         self.tracker = self._new_tracker()
+        self._locked = False   # a new shaped trajectory is joined through the filter
         f = self.filter
         self.filter = ReferenceFilter(path_setpoint.limits)
         self.filter.reset(f.x, f.v)
@@ -308,6 +311,7 @@ class SetpointRunner:
         self.at_path_end = False
         self.tracker.reset(0.0)
         self._seeded = self.last is not None
+        self._locked = False
 
     def set_position(self, xyz):
         """Set the latest CNC position (X, Y, Z) of the tracked point in the path frame [m].
@@ -417,6 +421,8 @@ class SetpointRunner:
         act = LimitActivity()
         if self.at_path_end and cfg.at_end == 'end_force':
             r = cfg.end_force
+        elif ps.shaping == 'preview':
+            return self._shaped_step(dt, act)
         else:
             s_p = self.s + cfg.feed_override * self._feed(self.s) * cfg.lead_time
             if s_p > L:
@@ -427,6 +433,32 @@ class SetpointRunner:
         x, v, a = self._filter(r, dt, act)
         R = float(path.radius_at(self.s))
         return SetpointSample(x, v, a, self.s / MM, R / MM), act
+
+    def _shaped_step(self, dt, act):
+        """Preview shaping: publish the shaped setpoint at the current arc length.
+
+        Until the output has joined the shaped trajectory (after a restart or a mode switch)
+        the reference filter leads it there; from then on the shaped force, rate and
+        acceleration are published as they are and the filter only keeps their state.
+        """
+        ps, cfg = self.ps, self.config
+        F, dF, ddF = (float(x) for x in ps.shaped_at(self.s, cfg.feed_override))
+        raw = float(ps.raw_force(self.s))
+        act.force = raw < ps.limits.f_min or raw > ps.limits.f_max
+        R = float(self.path.radius_at(self.s)) / MM
+        f = self.filter
+        if not self._seeded:
+            self._locked = True
+        if not self._locked:
+            x, v, a = self._filter(F, dt, act)
+            if abs(x - F) < 0.05 and abs(v - dF) < 5.0:
+                self._locked = True
+            else:
+                return SetpointSample(x, v, a, self.s / MM, R), act
+        self._seeded = True
+        f.x, f.v = F, float(np.clip(dF, -f.limits.rate_max, f.limits.rate_max))
+        f.a = float(np.clip(ddF, -f.limits.accel_max, f.limits.accel_max))
+        return SetpointSample(F, dF, ddF, self.s / MM, R), act
 
     def _feed(self, s):
         return float(self.path.feed_at(s, self.config.default_feed))
@@ -582,6 +614,16 @@ def _table():
         _on(PS, 'smooth_length', 'Centred moving average of the target along the path (about the '
             "contact-patch length, 2-4 mm, mimics the contact's averaging); 0 = off.", 'm', 0.0,
             0.1),
+        _on(PS, 'shaping', 'Setpoint shaping along the path: preview = the target made feasible '
+            'for the actuator (its largest force rates and acceleration, from the plant model) '
+            'looking ahead by the time the actuator needs, published without the reference '
+            'filter and lead_time; off = the reference filter chases the previewed target.',
+            choices=SHAPING_MODES),
+        _on(PS, 'shaping_margin', "Share of the actuator's force rates and acceleration the "
+            'preview shaping uses (the rest is left to the controller).', '-', 0.01, 1.0),
+        _on(PS, 'shaping_tolerance', 'The path is feasible where the shaped force stays within '
+            'this of the target; elsewhere feed_override_needed on /diagnostics says how far '
+            'to slow the feed.', 'N', 1e-3, 1000.0),
         _on(PS, 'min_concave_ratio', 'Concave radii are clipped to at least this multiple of the '
             'wheel radius.', '-', 1.001, 100.0),
         _on(FL, 'f_min', 'Smallest force along the path (contact floor; not applied to '
