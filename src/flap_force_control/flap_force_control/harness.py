@@ -53,7 +53,7 @@ from .controllers import (
     make_controller,
     make_rate_filter,
 )
-from .metrics import tracking_metrics
+from .metrics import process_error, tracking_metrics
 
 __all__ = [
     'Experiment',
@@ -65,6 +65,8 @@ __all__ = [
     'nominal_model',
     'simulate',
     'run_controller',
+    'PathRunResult',
+    'simulate_path',
 ]
 
 
@@ -333,3 +335,225 @@ def run_controller(
     )
     return simulate(ctrl, plant, experiment, dt=dt, rate_filter=rate_filter, progress=progress,
                     delay=delay)
+
+
+# --------------------------------------------------------------------------------------
+# along the blade path
+# --------------------------------------------------------------------------------------
+@dataclass
+class PathRunResult:
+    """Recorded closed-loop run along a path (arrays of shape (steps,)).
+
+    Attributes
+    ----------
+    controller : str
+    t : ndarray
+        Control instants [s] (0 = path start minus the start delay).
+    setpoint : ndarray
+        The published setpoint as the controller holds it between messages [N].
+    process_target : ndarray
+        The unshaped process target at the current arc length [N]
+        (:meth:`~flap_force_control.setpoint.PathSetpoint.target_force`: the strategy's
+        force in ``[f_min, f_max]``, before the reference filter, its rate and
+        acceleration limits and the preview shaping).
+    measured : ndarray
+        Sensor sample the controller saw [N].
+    true_force : ndarray
+        Noise-free contact force [N].
+    command : ndarray
+        Valve voltage [V].
+    limited : ndarray of bool
+        Command clipped.
+    arc_length : ndarray
+        Progress along the path [m].
+    on_path : ndarray of bool
+        Samples while the path runs (after the start delay, until the path end).
+    safe_state_events : int
+        Times the supervisor's force checks (``force_limit``, ``force_min``) would
+        have tripped the safe state.
+    feed_override : float
+    shaping : str
+    feasibility : dict
+        ``{'feasible', 'feed_override_needed', 'at_arc_length_mm', 'max_deviation'}`` of the
+        shaped path (see :meth:`~flap_force_control.setpoint.PathSetpoint.feasibility`).
+    """
+
+    controller: str
+    t: np.ndarray
+    setpoint: np.ndarray
+    process_target: np.ndarray
+    measured: np.ndarray
+    true_force: np.ndarray
+    command: np.ndarray
+    limited: np.ndarray
+    arc_length: np.ndarray
+    on_path: np.ndarray
+    safe_state_events: int
+    feed_override: float
+    shaping: str
+    feasibility: dict = field(default_factory=dict)
+
+    def metrics(self, hf_cutoff_hz: float = 10.0):
+        """Tracking metrics against the published setpoint over the path span."""
+        m = self.on_path
+        return tracking_metrics(self.t[m], self.setpoint[m], self.measured[m], self.command[m],
+                                self.limited[m], hf_cutoff_hz=hf_cutoff_hz)
+
+    def process_error(self):
+        """:func:`~flap_force_control.metrics.process_error` over the path span."""
+        m = self.on_path
+        return process_error(self.process_target[m], self.measured[m])
+
+    def summary(self) -> dict:
+        """JSON-ready figures: tracking (against the setpoint) and process error, events."""
+        tm = self.metrics()
+        return {
+            'controller': self.controller,
+            'feed_override': self.feed_override,
+            'shaping': self.shaping,
+            'rms_error': tm.rms_error,
+            'max_abs_error': tm.max_abs_error,
+            'mean_abs_error': tm.mean_abs_error,
+            'chattering_tv': tm.chattering_tv,
+            'process_error': self.process_error().to_dict(),
+            'safe_state_events': self.safe_state_events,
+            **{k: v for k, v in self.feasibility.items()},
+        }
+
+
+def simulate_path(
+    name: str = 'afsmc',
+    config: Any = None,
+    params: PlantParams | None = None,
+    *,
+    feed_override: float = 1.0,
+    setpoint_values: Mapping[str, Any] | None = None,
+    start_delay: float = 0.5,
+    setpoint_rate: float = 200.0,
+    seed: int = 0,
+    dt: float = 1e-3,
+    dt_sim: float = 5e-5,
+    nominal: NominalModel | None = None,
+    deadband: DeadbandConfig | Mapping | None = None,
+    rate_filter: RateFilterConfig | Mapping | None = None,
+    backend: str = 'auto',
+) -> PathRunResult:
+    """Run a controller along a path as the cell demo does, without ROS.
+
+    The setpoint generator's core (:class:`~flap_force_control.setpoint_runner.SetpointRunner`,
+    built by :func:`~flap_force_control.setpoint_runner.build` from the node's parameter
+    defaults, path mode, the sample blade section unless ``setpoint_values`` names another)
+    publishes at ``setpoint_rate``; between messages the controller carries the latest
+    setpoint forward with its rate and acceleration
+    (:func:`~flap_force_control.supervisor.held_setpoint`), as the controller node does. Each
+    message's curvature radius is applied to the plant's contact
+    (``PneumaticPlant.set_curvature_radius``), as ``plant_sim`` does with
+    ``follow_setpoint_curvature``. The plant starts touching at the path's first setpoint;
+    the path starts after ``start_delay`` and the run ends at the path end.
+
+    Parameters
+    ----------
+    name : str
+        Control law (:data:`~flap_force_control.controllers.CONTROLLER_NAMES`).
+    config : dataclass or mapping, optional
+        Its gains; default the config class's defaults (those of the controller node).
+    params : PlantParams, optional
+        The plant; default nominal.
+    feed_override : float
+        Factor on the path's feed [-].
+    setpoint_values : mapping, optional
+        Setpoint-generator parameters overriding the node's defaults (e.g. ``shaping``).
+    start_delay : float
+        Hold of the path's first force before the path moves [s].
+    setpoint_rate : float
+        Publishing rate of the setpoint generator [Hz].
+    seed : int
+        Sensor-noise seed.
+    dt, dt_sim : float
+        Control period and plant sub-step [s].
+    nominal, deadband, rate_filter : optional
+        As for :func:`run_controller`.
+    backend : {'auto', 'python', 'numba'}
+        Plant backend; ``auto`` takes numba when it is installed (about 10 times faster
+        than Python for one plant).
+
+    Returns
+    -------
+    PathRunResult
+    """
+    from flap_force_sim.plant import numba_available
+
+    from .controllers import config_class
+    from .setpoint_runner import SPECS, SetpointRunner, build
+    from .supervisor import SupervisorConfig, held_setpoint
+
+    if name not in CONTROLLER_NAMES:
+        raise ValueError(f'unknown controller {name!r}')
+    values = {s.name: s.default for s in SPECS}
+    values.update(mode='path', feed_override=float(feed_override), start_delay=float(start_delay))
+    values.update(setpoint_values or {})
+    b = build(values)
+    runner = SetpointRunner(b.config, b.profiles, b.path_setpoint)
+    if backend == 'auto':
+        backend = 'numba' if numba_available() else 'python'
+    plant = PneumaticPlant(params or PlantParams(), seed=seed, dt_sim=dt_sim, backend=backend)
+    ctrl = make_controller(name, config if config is not None else config_class(name)(),
+                           nominal or nominal_model(), deadband=deadband)
+    filt = make_rate_filter(rate_filter, n=None)
+    sup = SupervisorConfig()
+    runner.restart(0.0)
+    first, _ = runner.step(0.0)
+    plant.reset(force=float(first.force))
+    ctrl.reset()
+    period = 1.0 / float(setpoint_rate)
+    hold_max = 5.0 * period
+    t_next, t_msg, msg = 0.0, 0.0, (float(first.force), 0.0, 0.0)
+    radius = math.inf
+    out = {k: [] for k in ('t', 'r', 'p', 'y', 'f', 'u', 'lim', 's', 'on')}
+    k = 0
+    events, tripped = 0, False
+    ps = b.path_setpoint
+    while True:
+        tk = k * dt
+        if tk >= t_next - 1e-12:
+            sample, _ = runner.step(tk)
+            msg = (float(sample.force), float(sample.force_rate), float(sample.force_accel))
+            t_msg = tk
+            t_next += period
+            r_new = float(sample.curvature_radius_mm)
+            r_new = math.inf if math.isinf(r_new) else r_new * 1e-3
+            if r_new != radius:
+                try:
+                    plant.set_curvature_radius(r_new)
+                    radius = r_new
+                except ValueError:
+                    pass  # plant_sim keeps the previous radius and warns
+        r, dr, ddr = held_setpoint(msg, tk - t_msg, hold_max)
+        y = float(plant.measure().force[0])
+        dy = filt.update(y, dt)
+        o = ctrl.update(y, dy, r, dr, ddr, dt)
+        bad = abs(y) > sup.force_limit or y < sup.force_min
+        events += bad and not tripped
+        tripped = bad
+        s = runner.s
+        out['t'].append(tk)
+        out['r'].append(r)
+        out['p'].append(float(ps.target_force(s)))
+        out['y'].append(y)
+        out['f'].append(float(plant.true_force[0]))
+        out['u'].append(float(o.command))
+        out['lim'].append(bool(o.limited))
+        out['s'].append(s)
+        out['on'].append(tk >= start_delay and not runner.at_path_end)
+        plant.step(o.command, dt)
+        k += 1
+        if runner.at_path_end:
+            break
+    arr = {k: np.asarray(v) for k, v in out.items()}
+    return PathRunResult(
+        controller=name, t=arr['t'], setpoint=arr['r'], process_target=arr['p'],
+        measured=arr['y'], true_force=arr['f'], command=arr['u'],
+        limited=arr['lim'].astype(bool), arc_length=arr['s'], on_path=arr['on'].astype(bool),
+        safe_state_events=int(events), feed_override=float(feed_override),
+        shaping=str(values.get('shaping', 'off')),
+        feasibility=ps.feasibility(float(feed_override)) if hasattr(ps, 'feasibility') else {})
