@@ -14,6 +14,12 @@ force.
 
 Output (``--out``, default ``out/cell_demo``): ``bag/`` (rosbag2, mcap), ``summary.json``,
 ``report.html``, ``*.png`` and one ``<process>.log`` per process.
+
+``--params-file NODE:FILE`` (repeatable) loads a ROS 2 parameter file into one node
+(``--ros-args --params-file FILE`` for that process), e.g. ``controller:gains.yaml`` from
+``tune_gains``. Per node the arguments come in this order, a later one winning: the demo's own
+settings, the parameter files, ``--param`` values, and ``--controller`` when given (without it a
+controller file's ``controller_type`` decides, else AFSMC).
 """
 from __future__ import annotations
 
@@ -49,6 +55,9 @@ VIRTUAL_PROCESSES = [
 ]
 VIRTUAL_STOP_ORDER = ['setpoint_generator', 'controller', 'daq_bridge', 'virtual_io', 'metrics',
                       'recorder']
+#: Nodes ``--params-file NODE:FILE`` may name.
+PARAMS_FILE_NODES = ('plant_sim', 'controller', 'setpoint_generator', 'metrics', 'recorder',
+                     'daq_bridge', 'virtual_io')
 
 
 def log(msg: str) -> None:
@@ -70,8 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog='cell_demo', description='Run the simulated polishing cell along a sample blade path '
         'and report the force tracking.')
     p.add_argument('--out', default='out/cell_demo', help='output folder (default %(default)s)')
-    p.add_argument('--controller', default='afsmc', choices=('afsmc', 'pid', 'smc_sgn', 'smc_sat'),
-                   help='control law (default %(default)s)')
+    p.add_argument('--controller', default=None,
+                   choices=('afsmc', 'pid', 'smc_sgn', 'smc_sat', 'adrc'),
+                   help="control law (default: a controller --params-file's controller_type, "
+                        'else afsmc)')
     p.add_argument('--path', default='', help='CNC path CSV (default: the sample blade section)')
     p.add_argument('--feed-override', type=float, default=1.0,
                    help='factor on the path feed (default %(default)s)')
@@ -89,7 +100,65 @@ def build_parser() -> argparse.ArgumentParser:
                         'virtual_io on loopback (default %(default)s)')
     p.add_argument('--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
                    help='extra parameter for one node, e.g. controller:afsmc.r1:=1e5 (repeatable)')
+    p.add_argument('--params-file', action='append', default=[], metavar='NODE:FILE',
+                   dest='params_files',
+                   help='load a ROS 2 parameter file into one node, e.g. controller:gains.yaml '
+                        '(tune_gains --out); NODE one of ' + ', '.join(PARAMS_FILE_NODES)
+                        + ' (repeatable; later files win)')
     return p
+
+
+def parse_params_files(items: list[str], io: str = 'sim') -> dict[str, list[Path]]:
+    """Check ``--params-file NODE:FILE`` items: ``{node: [file, ...]}`` in the order given.
+
+    Raises
+    ------
+    ValueError
+        One line: an item without ``NODE:``, an unknown node, a node this run does not start
+        (``daq_bridge``/``virtual_io`` need ``--io virtual``, ``plant_sim`` is not started with it),
+        a missing file, or a file that is not a ROS 2 parameter file (no ``ros__parameters``).
+    """
+    import yaml
+
+    started = {n for n, _, _ in (VIRTUAL_PROCESSES if io == 'virtual' else PROCESSES)}
+    out: dict[str, list[Path]] = {}
+    for item in items:
+        node, sep, file = item.partition(':')
+        if not sep or not node or not file:
+            raise ValueError(f'--params-file {item!r}: expected NODE:FILE, e.g. '
+                             'controller:gains.yaml')
+        if node not in PARAMS_FILE_NODES:
+            raise ValueError(f'--params-file {item!r}: unknown node {node!r}; one of '
+                             + ', '.join(PARAMS_FILE_NODES))
+        if node not in started:
+            raise ValueError(f'--params-file {item!r}: {node} is not started with --io {io}')
+        path = Path(file).expanduser().resolve()
+        if not path.is_file():
+            raise ValueError(f'--params-file {item!r}: {file}: no such file')
+        try:
+            data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        except (yaml.YAMLError, UnicodeDecodeError, OSError) as exc:
+            raise ValueError(f'--params-file {item!r}: {file}: not readable YAML: '
+                             + ' '.join(str(exc).split())) from None
+        if not isinstance(data, dict) or not data or not all(
+                isinstance(v, dict) and 'ros__parameters' in v for v in data.values()):
+            hint = (' (a plant model file goes in as --param plant_sim:params_file:=FILE)'
+                    if node == 'plant_sim' else '')
+            raise ValueError(f'--params-file {item!r}: {file}: not a ROS 2 parameter file '
+                             f'(expected /**: ros__parameters: ...){hint}')
+        out.setdefault(node, []).append(path)
+    return out
+
+
+def _file_controller(files: list[Path]) -> str | None:
+    """``controller_type`` set by the last of the controller's parameter files, if any."""
+    import yaml
+
+    law = None
+    for f in files:
+        for section in yaml.safe_load(f.read_text(encoding='utf-8')).values():
+            law = section['ros__parameters'].get('controller_type', law)
+    return law
 
 
 class Monitor:
@@ -152,6 +221,12 @@ def _param_args(node: str, extra: list[str]) -> list[str]:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        params_files = parse_params_files(args.params_files, args.io)
+    except ValueError as exc:
+        print(f'cell_demo: {exc}', file=sys.stderr)
+        return 2
+    law = args.controller or _file_controller(params_files.get('controller', [])) or 'afsmc'
     out = Path(args.out).resolve()
     if out.exists():
         shutil.rmtree(out)
@@ -168,7 +243,7 @@ def main(argv=None) -> int:
         'recorder': ['-p', f'output:={out / "bag"}'],
         'plant_sim': [],
         'metrics': [],
-        'controller': ['-p', f'controller_type:={args.controller}'],
+        'controller': [] if args.controller else ['-p', 'controller_type:=afsmc'],
         # start_delay: the path's first force is held for a while before the path moves, so the
         # soft-touch approach and ramp (and DDS discovery of the new publisher) are over by then.
         'setpoint_generator': ['-p', 'mode:=path', '-p', f'path_file:={path_file}',
@@ -210,7 +285,8 @@ def main(argv=None) -> int:
     status = 0
     t_start = time.monotonic()
     try:
-        log(f'domain {domain}; output {out}; path {path_file.name}; controller {args.controller}'
+        log(f'domain {domain}; output {out}; path {path_file.name}; controller {law}'
+            + ''.join(f'; {n} --params-file {f}' for n, fs in params_files.items() for f in fs)
             + ('; I/O: daq_bridge <-> virtual_io (Modbus TCP)' if args.io == 'virtual' else ''))
         for name, pkg, exe in processes:
             if name == 'setpoint_generator':
@@ -224,8 +300,12 @@ def main(argv=None) -> int:
                         break
                 log(f'loop ready after {time.monotonic() - t_start:.1f} s; starting the path')
             logs[name] = open(out / f'{name}.log', 'w')
-            cmd = [str(find_executable(pkg, exe)), '--ros-args',
-                   *node_args[name], *_param_args(name, args.param)]
+            cmd = [str(find_executable(pkg, exe)), '--ros-args', *node_args[name]]
+            for f in params_files.get(name, []):
+                cmd += ['--params-file', str(f)]
+            cmd += _param_args(name, args.param)
+            if name == 'controller' and args.controller:
+                cmd += ['-p', f'controller_type:={args.controller}']
             procs[name] = subprocess.Popen(cmd, env=env, stdout=logs[name],
                                            stderr=subprocess.STDOUT)
             if name == 'recorder':
@@ -340,7 +420,8 @@ def main(argv=None) -> int:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                 for k, v in d.items()}
     summary = {
-        'controller': args.controller,
+        'controller': law,
+        'params_files': {n: [str(f) for f in fs] for n, fs in params_files.items()},
         'path': str(path_file),
         'duration_s': m.duration_s,
         'samples': m.samples,
@@ -359,7 +440,7 @@ def main(argv=None) -> int:
     (out / 'summary.json').write_text(json.dumps(clean(summary), indent=2) + '\n')
     print(format_table([result]))
     print()
-    print(f'controller            {args.controller}')
+    print(f'controller            {law}')
     print(f'path                  {path_file.name} ({m.duration_s:.1f} s along the path, '
           f'{m.samples} force samples)')
     print(f'mean |e|              {m.mean_abs_error:.3f} N   (whole run incl. approach: '
