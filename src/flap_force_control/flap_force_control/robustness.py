@@ -20,7 +20,7 @@ Plant sets (:data:`SET_NAMES`, :func:`plant_set`); each is drawn from its own se
 ``curvature``
     contact stiffness over the sample blade's curvature range (:data:`BLADE_RADII`, the
     section of ``paths/blade_section.csv``): 40 % convex with the radius log-uniform from the
-    0.5 mm leading edge to 80.5 mm, 20 % flat, 40 % concave log-uniform over -24.5..-79.5 mm.
+    0.5 mm leading edge to 70.5 mm, 20 % flat, 40 % concave log-uniform over -24.5..-69.5 mm.
     ``C_z`` goes with ``sqrt(R_bg)``, ``1/R_bg = 1/R_b + 1/R``: from 0.24 times the flat
     value at the leading edge to 1.22 times at the tightest basin radius. Fixed per plant
     (one cell's blade region).
@@ -85,11 +85,11 @@ PERTURBED = ('dead band', 'dead volume', 'valve gain', 'valve lag', 'friction', 
              'leakage')
 #: Plant sets in the order they are run and printed; ``combined`` is the full set.
 SET_NAMES = ('pneumatic', 'curvature', 'wear', 'supply', 'combined')
-#: Signed surface radii of the sample blade section [m] (make_blade_section defaults, as in
-#: paths/blade_section.csv): convex back 25.5..80.5 mm, leading edge 0.5 mm, concave basin
-#: -24.5..-79.5 mm.
-BLADE_RADII = {'leading_edge': 0.5e-3, 'convex_max': 80.5e-3, 'concave_min': -24.5e-3,
-               'concave_max': -79.5e-3}
+#: Signed surface radii along the sample blade section [m] (``make_blade_section.blade_section``
+#: defaults, the points of paths/blade_section.csv, 2 mm short of the trailing edge): convex back
+#: 25.5..70.5 mm, leading edge 0.5 mm, concave basin -24.5..-69.5 mm.
+BLADE_RADII = {'leading_edge': 0.5e-3, 'convex_max': 70.5e-3, 'concave_min': -24.5e-3,
+               'concave_max': -69.5e-3}
 #: Share of convex / flat / concave plants in the curvature draws.
 CURVATURE_SHARES = (0.4, 0.2, 0.4)
 #: Worn-wheel radius loss [m] and wear rate [m/s] ranges of the wear draws.
