@@ -766,8 +766,8 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
             y[k] = lo_k if v < lo_k else (hi_k if v > hi_k else v)
     y = np.asarray(y)
     T = (max(up) + max(dn)) / dt / limits.accel
-    m = int(round(T / dt))
-    if m >= 2:
+    m = int(round(T / dt)) | 1     # odd: centred exactly on t_k
+    if m >= 3:
         # centred moving average over m samples (edges: the end values held)
         pad = np.concatenate((np.full(m, y[0]), y, np.full(m, y[-1])))
         c = np.concatenate(([0.0], np.cumsum(pad)))

@@ -1,0 +1,159 @@
+"""Preview shaping of the path setpoint, feed override needed, process error (ROS-free)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flap_force_control.harness import simulate_path
+from flap_force_control.metrics import process_error, process_error_from_arc_length
+from flap_force_control.setpoint import (
+    ActuatorLimits,
+    actuator_limits_from_plant,
+    feed_override_needed,
+    shape_preview,
+)
+from flap_force_control.setpoint_runner import SPECS, SetpointRunner, build
+
+DT = 1e-3
+#: rise 500 N/s, fall 300 N/s, 2e4 N/s^2: averaging window T = 800/2e4 = 40 ms
+LIMITS = ActuatorLimits(force=(0.0, 200.0), rate_up=(500.0, 500.0), rate_down=(300.0, 300.0),
+                        accel=2e4)
+
+
+def test_a_feasible_target_passes_unchanged():
+    t = np.arange(0.0, 4.0, DT)
+    target = 70.0 + 30.0 * np.sin(math.pi * t)         # 94 N/s, 296 N/s^2: far inside
+    F, dF, ddF = shape_preview(target, DT, LIMITS)
+    # only the 41 ms average touches it: 30 (pi f T)^2 / 6 = 0.021 N on the sine (the held
+    # ends, half a window past each end, are left out)
+    inner = slice(50, -50)
+    np.testing.assert_allclose(F[inner], target[inner], atol=0.03)
+    np.testing.assert_allclose(dF[inner], 30.0 * math.pi * np.cos(math.pi * t[inner]), atol=0.5)
+
+
+@pytest.mark.parametrize('height', [100.0, -60.0])
+def test_an_infeasible_step_is_shaped_within_the_limits_and_arrives_on_time(height):
+    t = np.arange(0.0, 3.0, DT)
+    t_step = 1.5
+    target = np.where(t >= t_step, 80.0 + height, 80.0)
+    F, dF, ddF = shape_preview(target, DT, LIMITS)
+    rate = np.diff(F) / DT
+    assert rate.max() <= 500.0 * (1 + 1e-6) and -rate.min() <= 300.0 * (1 + 1e-6)
+    accel = np.diff(rate) / DT
+    assert np.abs(accel).max() <= 2e4 * (1 + 1e-6)
+    # on time: at the step the shaped force is where the target goes (up to the average's
+    # rounding of the corner, rate * T / 8 = 2.5 N), not chasing it afterwards
+    k = int(round(t_step / DT))
+    need = abs(height) / (500.0 if height > 0 else 300.0)   # time the actuator needs [s]
+    assert abs(F[k] - target[k]) <= 0.5 * abs(height) * 0.04 / need + 2.6
+    # and no earlier than needed: before t_step - need - T/2 it still holds the old force
+    k0 = int(round((t_step - need - 0.02) / DT)) - 2
+    np.testing.assert_allclose(F[:k0], 80.0, atol=1e-9)
+    np.testing.assert_allclose(F[k + 40:], 80.0 + height, atol=1e-9)
+
+
+def test_the_forward_pass_repairs_the_start():
+    target = np.full(1000, 100.0)
+    F, _, _ = shape_preview(target, DT, LIMITS, x0=50.0)
+    assert F[0] < 53.0        # near x0: the average of 21 held and 20 rising samples, 52.56 N
+    assert np.diff(F).max() <= 500.0 * DT * (1 + 1e-6)
+    assert F[-1] == pytest.approx(100.0)
+
+
+def _ramp_of_tau(tau):
+    """10 N, then 10 -> 110 N over 0.1 s at tau = 1 s (1000 N/s at the file's feed)."""
+    return 10.0 + 100.0 * np.clip((np.asarray(tau) - 1.0) / 0.1, 0.0, 1.0)
+
+
+def test_feed_override_needed_on_a_synthetic_ramp():
+    # rise 250 N/s, a fast fall and a large acceleration (a 1-sample average): the ramp is
+    # feasible exactly when 1000 N/s * override <= 250 N/s
+    lim = ActuatorLimits((0.0, 200.0), (250.0, 250.0), (1e4, 1e4), 1e9)
+    r = feed_override_needed(_ramp_of_tau, 3.0, 1.0, lim, tolerance=0.5)
+    assert r['feasible'] is False
+    assert r['max_deviation'] > 50.0
+    assert 0.9 < r['at_path_time'] < 1.1
+    assert r['feed_override_needed'] == pytest.approx(0.25, rel=0.03)
+    ok = feed_override_needed(_ramp_of_tau, 3.0, 0.2, lim, tolerance=0.5)
+    assert ok['feasible'] is True and ok['feed_override_needed'] == 0.2
+    assert ok['max_deviation'] < 0.5
+
+
+def test_actuator_limits_from_the_nominal_plant():
+    a = actuator_limits_from_plant(None, 10.0, 150.0)
+    up, dn = (np.asarray(x) for x in (a.rate_up, a.rate_down))
+    # valve fully open fills 10 -> 150 N in about 35 ms; exhausting is slowest near 10 N
+    # (the chamber pressure nears the atmosphere): measured 400-25000 N/s up, 270-4000 down
+    assert up.min() > 300.0 and np.median(up) > 2000.0
+    assert dn[0] < dn[len(dn) // 2] and dn.min() > 100.0
+    assert 1e4 < a.accel < 1e7
+    assert a.validate() is None
+
+
+def test_actuator_limits_are_checked():
+    with pytest.raises(ValueError, match='increasing'):
+        ActuatorLimits((1.0, 1.0), (1.0, 1.0), (1.0, 1.0), 1.0)
+    with pytest.raises(ValueError, match='> 0 N/s'):
+        ActuatorLimits((0.0, 1.0), (1.0, -1.0), (1.0, 1.0), 1.0)
+
+
+def _values(**kw):
+    v = {s.name: s.default for s in SPECS}
+    v.update(mode='path', **kw)
+    return v
+
+
+def test_runner_publishes_the_shaped_setpoint_and_path_says_it_is_infeasible():
+    b = build(_values(shaping='preview'))
+    ps = b.path_setpoint
+    runner = SetpointRunner(b.config, b.profiles, ps)
+    runner.restart(0.0)
+    out = []
+    for k in range(int(ps.duration / 5e-3)):
+        sample, _ = runner.step(k * 5e-3)
+        out.append((runner.s, float(sample.force), float(sample.force_rate)))
+    s, F, dF = (np.array(x) for x in zip(*out, strict=True))
+    Fs, dFs, _ = ps.shaped_at(s, 1.0)
+    np.testing.assert_allclose(F, Fs, atol=1e-9)
+    np.testing.assert_allclose(dF, dFs, atol=1e-9)
+    feas = ps.feasibility(1.0)
+    # the leading edge: the target jumps 10 -> 150 N within 15 ms at about 30.9 mm
+    assert feas['path_feasible'] is False
+    assert 29.0 < feas['shaping_deviation_at_mm'] < 32.0
+    assert 0.001 < feas['feed_override_needed'] < 0.2
+
+
+def test_process_error_core():
+    r = process_error([10.0, 20.0, 30.0], [11.0, 18.0, 30.0])
+    assert r.samples == 3
+    assert r.max == pytest.approx(2.0)
+    assert r.mean_abs == pytest.approx(1.0)
+    assert r.rms == pytest.approx(math.sqrt(5.0 / 3.0))
+    # the arc length of the latest setpoint gives the target at each force sample
+    r2 = process_error_from_arc_length([0.0, 1.0], [0.0, 2.0], [0.5, 1.0, 1.5], [1.0, 2.0, 4.0],
+                                       lambda s: s * 1e3)   # target = s in mm
+    assert r2.samples == 3
+    assert r2.max == pytest.approx(2.0) and r2.mean_abs == pytest.approx(1.0)
+    with pytest.raises(ValueError, match='lengths must match'):
+        process_error([1.0, 2.0], [1.0])
+
+
+def test_harness_path_run_reports_tracking_and_process_error_apart():
+    res = simulate_path('pid', feed_override=4.0, start_delay=0.2)
+    m = res.on_path
+    assert m.sum() > 5000
+    b = build(_values(feed_override=4.0))
+    np.testing.assert_allclose(res.process_target, b.path_setpoint.target_force(res.arc_length))
+    pe = res.process_error()
+    direct = process_error(res.process_target[m], res.measured[m])
+    assert pe == direct
+    summary = res.summary()
+    assert set(summary['process_error']) == {'rms', 'max', 'mean_abs', 'samples'}
+    assert {'rms_error', 'max_abs_error', 'safe_state_events', 'feed_override_needed',
+            'path_feasible'} <= set(summary)
+    # the published setpoint lags the leading edge's jumps (rate 200 N/s): the process error
+    # is far larger than the tracking error (measured RMS 14-20 N against 1-4 N at 4x)
+    assert pe.rms > 2.0 * summary['rms_error']
+    assert pe.max > 100.0
+    assert summary['path_feasible'] is False
