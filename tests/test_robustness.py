@@ -251,9 +251,17 @@ def test_robustness_function_keeps_todays_keys():
 
 def test_cli_json_has_the_per_set_tables(tmp_path, capsys):
     out = tmp_path / 'r.json'
+    data = tmp_path / 'r.npz'
     assert rp.main(['--quick', '--seeds', '1', '--json', str(out), '--robustness', '4',
-                    '--robustness-sets', 'wear,combined', '--bootstrap', '200']) == 0
+                    '--robustness-sets', 'wear,combined', '--bootstrap', '200',
+                    '--robustness-data', str(data)]) == 0
     rob = json.loads(out.read_text())['robustness']
+    with np.load(data) as d:
+        assert {f'{s}/mae/{r}' for s in ('wear', 'combined') for r in rp.ROWS} <= set(d.files)
+        e = d['combined/mae/afsmc']
+        assert e.shape == (4,) and np.all(np.isfinite(e))
+        np.testing.assert_array_equal(d['wear/factor/wear_rate_m_s'],
+                                      rb.plant_set('wear', 4, 0).factors['wear_rate_m_s'])
     assert rob['set'] == 'combined' and rob['plants'] == 4
     for row in ('pid_tuned', 'adrc'):
         assert 0.0 <= rob['afsmc_beats'][row] <= 1.0

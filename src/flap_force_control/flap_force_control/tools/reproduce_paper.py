@@ -17,7 +17,8 @@ of using the cached gains), ``--robustness N`` (the robustness study of
 :mod:`flap_force_control.robustness`: N >= 200 plants per set, every row on the same plants,
 paired comparisons with bootstrap 95 % intervals), ``--robustness-sets all|NAME,...`` (which
 sets: pneumatic, curvature, wear, supply, combined = the full set), ``--robustness-seed S``,
-``--bootstrap B`` (resamples), ``--tune-afsmc`` (the same for AFSMC's adaptation gains),
+``--bootstrap B`` (resamples), ``--robustness-data FILE`` (every plant's figures, .npz),
+``--tune-afsmc`` (the same for AFSMC's adaptation gains),
 ``--tune-adrc`` (the same for ADRC's bandwidths and b0 scale), ``--quick`` (short runs for
 tests). Progress goes to stderr.
 
@@ -406,14 +407,14 @@ def robustness(n: int, seed: int = 0, experiment: Experiment = SINE, quick: bool
     -------
     dict
         The headline set -- ``combined`` (the full set) when run, else the first of ``sets``
-        -- at the top level, as before: ``{"plants": n, "experiment": name, "set": name,
-        row: {"median", "p95", "mean"}, ..., "afsmc_beats": {row: share},
-        "afsmc_beats_ci": {row: [lo, hi]}, "adrc_beats": {row: share}, "mae": {row: list},
-        "factors": ..., "mae_by_set": {set: {row: list}}}`` (``afsmc_beats`` over every other
-        row, ``adrc_beats`` likewise; ``factors`` the (n, 7) list of the pneumatic factors for
-        that set, else a dict of lists), plus ``"sets": {name: table}``
-        (:func:`~flap_force_control.robustness.summarise_set`, with bootstrap intervals) and
-        ``"bootstrap"`` (its settings).
+        -- at the top level, as before: ``"plants"``, ``"experiment"``, ``"set"``,
+        ``row: {"median", "p95", "mean"}``, ``"afsmc_beats": {row: share}`` and
+        ``"afsmc_beats_ci": {row: [lo, hi]}`` over every other row, ``"adrc_beats"``
+        likewise, ``"mae": {row: list}`` and ``"factors"`` (the (n, 7) list of the pneumatic
+        factors for that set, else a dict of lists). Besides: ``"sets": {name: table}``
+        (:func:`~flap_force_control.robustness.summarise_set`, with bootstrap intervals),
+        ``"bootstrap"`` (its settings), ``"mae_by_set": {set: {row: list}}`` and
+        ``"factors_by_set": {set: {name: array}}``.
     """
     gains = {**GAINS, **(gains or {})}
     if quick:
@@ -445,6 +446,7 @@ def robustness(n: int, seed: int = 0, experiment: Experiment = SINE, quick: bool
         out['factors'] = np.column_stack([f[k.replace(' ', '_')] for k in PERTURBED]).tolist()
     else:
         out['factors'] = {k: np.asarray(v).tolist() for k, v in f.items()}
+    out['factors_by_set'] = {name: dict(r['set'].factors) for name, r in res.items()}
     out['mae_by_set'] = {name: {row: r['mae'][row].tolist() for row in ROWS}
                         for name, r in res.items()}
     return out
@@ -630,6 +632,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help='seed of the plant draws and of the noise (default 0)')
     ap.add_argument('--bootstrap', type=int, default=2000, metavar='B',
                     help='bootstrap resamples of the 95 %% intervals (default 2000, >= 100)')
+    ap.add_argument('--robustness-data', metavar='FILE',
+                    help="write every plant's mean |e| per set and row, and the drawn values, "
+                         'as a numpy .npz (keys "<set>/mae/<row>", "<set>/factor/<name>")')
     ap.add_argument('--robustness-experiment', choices=('sine', 'step'), default='sine')
     ap.add_argument('--quick', action='store_true', help='short runs (tests, smoke checks)')
     args = ap.parse_args(argv)
@@ -681,6 +686,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                           for r, v in rob['afsmc_beats'].items()))
         print('  ADRC better than: '
               + ', '.join(f'{r} on {100 * s:.1f} %' for r, s in rob['adrc_beats'].items()))
+    if rob is not None and args.robustness_data:
+        arrays = {f'{name}/mae/{row}': np.asarray(e) for name, rows in rob['mae_by_set'].items()
+                  for row, e in rows.items()}
+        arrays.update({f'{name}/factor/{k}': np.asarray(v)
+                       for name, f in rob['factors_by_set'].items() for k, v in f.items()})
+        np.savez_compressed(args.robustness_data, **arrays)
+        _eprint(f'wrote {args.robustness_data}')
     if args.plots:
         files = _plots(results, args.plots, rob)
         _eprint(f'wrote {len(files)} figures to {args.plots}')
@@ -697,7 +709,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
         if rob is not None:
             doc['robustness'] = {k: v for k, v in rob.items()
-                                 if k not in ('mae', 'factors', 'mae_by_set')}
+                                 if k not in ('mae', 'factors', 'mae_by_set', 'factors_by_set')}
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(_clean(doc), fh, indent=2, allow_nan=False)
         _eprint(f'wrote {args.json}')
