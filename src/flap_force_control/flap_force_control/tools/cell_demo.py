@@ -177,6 +177,7 @@ class Monitor:
         self.metrics = {}
         self.errors = []
         self.setpoint = None   # the setpoint generator's force, from its /diagnostics [N]
+        self.generator = {}    # the setpoint generator's latest /diagnostics values
         self.controller_message = ''
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
@@ -190,6 +191,7 @@ class Monitor:
             values = {kv.key: kv.value for kv in st.values}
             name = st.name
             if 'path_complete' in values:
+                self.generator = values
                 self.path_complete = values['path_complete'] == 'true'
                 try:
                     self.setpoint = float(values.get('force', 'nan'))
@@ -419,6 +421,8 @@ def main(argv=None) -> int:
     def clean(d):
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                 for k, v in d.items()}
+    path_quality = _path_quality(bag, path_file, args, params_files.get('setpoint_generator', []),
+                                 t_a if path_segs else None, t_b if path_segs else None)
     summary = {
         'controller': law,
         'params_files': {n: [str(f) for f in fs] for n, fs in params_files.items()},
@@ -431,6 +435,15 @@ def main(argv=None) -> int:
         'chattering_tv': m.chattering_tv,
         'chattering_hf_rms': m.chattering_hf_rms,
         'saturation_fraction': m.saturation_fraction,
+        # the force against the unshaped process target (strategy force in [f_min, f_max] at
+        # each arc length, before the reference filter, its limits and the preview shaping)
+        'process_error': clean(path_quality['process_error']),
+        'shaping': path_quality['shaping'],
+        'path_feasible': path_quality['path_feasible'],
+        'feed_override': path_quality['feed_override'],
+        'feed_override_needed': path_quality['feed_override_needed'],
+        # what the generator itself said on /diagnostics at the end (same core function)
+        'generator_feed_override_needed': _num(monitor.generator.get('feed_override_needed')),
         'whole_run': clean(whole.to_dict()),
         'safe_state_events': faults,
         'fault_messages': sorted(set(monitor.errors)) if faults else [],
@@ -447,12 +460,112 @@ def main(argv=None) -> int:
           f'{whole.mean_abs_error:.3f} N)')
     print(f'RMS error             {m.rms_error:.3f} N')
     print(f'max |e|               {m.max_abs_error:.3f} N')
+    pe = path_quality['process_error']
+    print(f'process error         RMS {pe["rms"]:.3f} N, max {pe["max"]:.3f} N, mean |e| '
+          f'{pe["mean_abs"]:.3f} N (against the unshaped process target; shaping '
+          f'{path_quality["shaping"]})')
+    if path_quality['path_feasible'] is False:
+        print(f'path feasible         no: the actuator follows it at feed override '
+              f'{path_quality["feed_override_needed"]:.3g} or less')
     print(f'chattering            {m.chattering_tv:.1f} V/s total variation, '
           f'{m.chattering_hf_rms:.4f} V RMS above 10 Hz')
     print(f'safe-state events     {faults if faults is not None else "unknown"}'
           + (f" ({'; '.join(summary['fault_messages'])})" if summary['fault_messages'] else ''))
     print(f'plots and report      {out}')
     return status
+
+
+def _num(text):
+    """Parse a diagnostics value as a float (None when absent or not a number)."""
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _generator_values(path_file: Path, args, files) -> dict:
+    """Return the setpoint generator's parameter values of this run.
+
+    Its defaults, then what the demo sets, its ``--params-file`` files and ``--param``
+    overrides, in the order the node's command line applies them.
+    """
+    import yaml
+
+    from flap_force_control.setpoint_runner import SPECS
+
+    values = {s.name: s.default for s in SPECS}
+
+    def put(name, value):
+        if name in values:
+            values[name] = (float(value) if isinstance(values[name], float)
+                            and isinstance(value, int) and not isinstance(value, bool)
+                            else value)
+    for k, v in (('mode', 'path'), ('path_file', str(path_file)),
+                 ('feed_override', args.feed_override), ('start_delay', args.start_delay)):
+        put(k, v)
+    for f in files:
+        doc = yaml.safe_load(Path(f).read_text()) or {}
+        for key, section in doc.items() if isinstance(doc, dict) else ():
+            if key in ('/**', 'setpoint_generator', '/setpoint_generator') and \
+                    isinstance(section, dict):
+                for name, value in (section.get('ros__parameters') or {}).items():
+                    put(name, value)
+    for item in args.param:
+        target, _, assignment = item.partition(':')
+        name, _, text = assignment.partition(':=')
+        if target == 'setpoint_generator':
+            put(name, yaml.safe_load(text))
+    return values
+
+
+def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
+    """Process error along the path span and the path's feasibility, from the recorded bag.
+
+    The process target at each force sample is the unshaped target
+    (:meth:`~flap_force_control.setpoint.PathSetpoint.target_force`) at the arc length of the
+    latest setpoint, computed by :func:`~flap_force_control.metrics.process_error_from_arc_length`
+    (the metrics core) with the generator's own parameters (:func:`_generator_values`).
+    """
+    import numpy as np
+
+    from flap_force_control.bagio import find_topic, open_reader
+    from flap_force_control.metrics import ProcessErrorResult, process_error_from_arc_length
+    from flap_force_control.setpoint_runner import build
+
+    from .analyze_bag import _Stream
+
+    nan = float('nan')
+    values = _generator_values(path_file, args, files)
+    ps = build(values).path_setpoint
+    feas = ps.feasibility(float(values['feed_override']))
+    out = {'shaping': ps.shaping, 'feed_override': float(values['feed_override']),
+           'path_feasible': feas['path_feasible'],
+           'feed_override_needed': feas['feed_override_needed'],
+           'process_error': ProcessErrorResult(nan, nan, nan, 0).to_dict()}
+    if t_a is None:
+        return out
+    probe = open_reader(bag)
+    try:
+        names = {k: find_topic(probe, k) for k in ('force', 'force_setpoint')}
+    finally:
+        probe.close()
+    fs = _Stream(bag, None, 'header', names['force'], lambda m: (float(m.wrench.force.z),))
+    ss = _Stream(bag, None, 'header', names['force_setpoint'], lambda m: (float(m.arc_length),))
+    try:
+        f = np.array([r for c in fs.chunks() for r in c], dtype=float).reshape(-1, 2)
+        sp = np.array([r for c in ss.chunks() for r in c], dtype=float).reshape(-1, 2)
+    finally:
+        fs.close()
+        ss.close()
+    if f.size == 0 or sp.size == 0:
+        return out
+    t0 = f[0, 0]
+    tf = (f[:, 0] - t0) * 1e-9
+    keep = (tf >= t_a) & (tf <= t_b)
+    out['process_error'] = process_error_from_arc_length(
+        (sp[:, 0] - t0) * 1e-9, sp[:, 1], tf[keep], f[keep, 1], ps.target_force).to_dict()
+    return out
 
 
 if __name__ == '__main__':
