@@ -150,6 +150,28 @@ def test_path_mode_on_sample_blade(rig_factory):
     assert {'force_limited', 'rate_limited', 'accel_limited'} <= set(vals)
     progress = [float(d[2]['progress']) for d in rig.diag]
     assert all(0.0 <= p <= 1.0 for p in progress)
+    # the leading edge asks more than the actuator gives: said on /diagnostics, with the feed
+    # override that would make the path feasible (the same core function as the harness)
+    assert vals['shaping'] == 'off' and vals['path_feasible'] == 'false'
+    assert float(vals['feed_override_needed']) == pytest.approx(
+        rig.node.runner.ps.feasibility(40.0)['feed_override_needed'])
+    assert float(vals['feed_override_needed']) < 40.0
+    assert any(d[0] == b'\x01' and 'feed_override_needed' in d[1] for d in rig.diag)
+
+
+def test_path_mode_with_preview_shaping(rig_factory):
+    rig = rig_factory(mode='path', feed_override=40.0, at_end='hold', shaping='preview')
+    assert rig.spin_until(lambda: _diag_value(rig, 'path_complete') == 'true', 20.0)
+    msgs = list(rig.sp)
+    ps = rig.node.runner.ps
+    s = np.array([m.arc_length for m in msgs]) * MM
+    F = np.array([m.force for m in msgs])
+    Fs, _, _ = ps.shaped_at(s, 40.0)
+    locked = np.abs(F - Fs) < 1e-9
+    assert locked.mean() > 0.5          # published as shaped once joined (not filtered)
+    # shaped to the actuator's rates, not the reference filter's 200 N/s
+    assert np.abs([m.force_rate for m in msgs]).max() > 400.0
+    assert rig.diag[-1][2]['shaping'] == 'preview'
 
 
 def test_late_subscriber_gets_last_setpoint(rig_factory, ros_context):

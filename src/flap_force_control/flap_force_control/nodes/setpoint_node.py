@@ -65,6 +65,7 @@ class SetpointGenerator(Node):
         self.runner.restart(self._now())
         self._pending = None
         self.refused = ''          # reason of the last refused runtime change
+        self._warned_feasibility = None  # (path setpoint, feed override) last warned about
         self.joint_warning = ''    # what is wrong with joint_states, if anything
         self.joint_messages = 0
         self.published = 0
@@ -198,6 +199,18 @@ class SetpointGenerator(Node):
         if extra_message:
             level = max(level, rc.WARN)
             notes.append(extra_message)
+        feas = r.ps.feasibility(float(v['feed_override'])) if in_path else {}
+        if feas and not feas['path_feasible']:
+            # the path asks more than the actuator gives: say so, and what would do
+            level = max(level, rc.WARN)
+            notes.append(f'path asks more than the actuator gives (shaped force up to '
+                         f'{feas["shaping_max_deviation"]:.1f} N off the target at '
+                         f'{feas["shaping_deviation_at_mm"]:.1f} mm): feed_override_needed '
+                         f'{feas["feed_override_needed"]:.3g}')
+            key = (id(r.ps), float(v['feed_override']))
+            if key != self._warned_feasibility:
+                self._warned_feasibility = key
+                self.get_logger().warning(notes[-1])
         limited = [n for n, on in (('force', act.force), ('rate', act.rate), ('accel', act.accel))
                    if on]
         last = r.last
@@ -232,6 +245,10 @@ class SetpointGenerator(Node):
             'joint_states_received': self.joint_messages,
             'path_distance_mm': r.path_distance / MM,
             'last_refused': self.refused,
+            'shaping': v['shaping'],
+            'path_feasible': ('true' if feas.get('path_feasible') else 'false') if feas else '',
+            'feed_override_needed': feas.get('feed_override_needed', math.nan),
+            'shaping_max_deviation': feas.get('shaping_max_deviation', math.nan),
         }
         self.diag_pub.publish(rc.diagnostic_array(self, [
             rc.status(f'{self.get_name()}: setpoint', level, message,
