@@ -157,3 +157,23 @@ def test_harness_path_run_reports_tracking_and_process_error_apart():
     assert pe.rms > 2.0 * summary['rms_error']
     assert pe.max > 100.0
     assert summary['path_feasible'] is False
+
+
+def test_switching_shaping_on_mid_path_joins_without_a_jump():
+    b = build(_values())
+    runner = SetpointRunner(b.config, b.profiles, b.path_setpoint)
+    runner.restart(0.0)
+    h = 5e-3
+    F = []
+    for k in range(1200):                 # 6 s of the path with the reference filter
+        F.append(float(runner.step(k * h)[0].force))
+    b2 = build(_values(shaping='preview'))
+    runner.reconfigure(b2.config, b2.profiles, b2.path_setpoint)
+    for k in range(1200, 1500):
+        F.append(float(runner.step(k * h)[0].force))
+    F = np.array(F)
+    # continuous: no step larger than the path's own change per 5 ms (about 0.5 N here)
+    assert np.abs(np.diff(F[1190:1260])).max() < 1.0
+    # joined after 12 / bandwidth = 0.6 s: the shaped trajectory exactly
+    Fs, _, _ = b2.path_setpoint.shaped_at(runner.s, 1.0)
+    assert F[-1] == pytest.approx(float(Fs), abs=1e-9)

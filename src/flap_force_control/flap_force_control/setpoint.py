@@ -94,6 +94,8 @@ __all__ = [
     'SHAPING_MODES',
 ]
 
+#: Sample period of the preview shaping (whatever the offline trajectory's ``dt``) [s].
+SHAPING_DT = 1e-3
 #: Values of ``PathSetpoint(shaping=...)``: off (reference filter only) or preview.
 SHAPING_MODES = ('off', 'preview')
 
@@ -1064,10 +1066,11 @@ class PathSetpoint:
         hit = self._shaped.get(k)
         if hit is None:
             T = self.duration / k
-            n = int(math.ceil(T / self.dt)) + 1
-            t = np.arange(n) * self.dt
+            h = min(self.dt, SHAPING_DT)
+            n = int(math.ceil(T / h)) + 1
+            t = np.arange(n) * h
             tau = np.minimum(t * k, self.duration)
-            F, dF, ddF = shape_preview(self._target_of_tau(tau), self.dt, self.shaping_limits)
+            F, dF, ddF = shape_preview(self._target_of_tau(tau), h, self.shaping_limits)
             if len(self._shaped) > 8:
                 self._shaped.clear()
             hit = self._shaped[k] = (t * k, F, dF, ddF)

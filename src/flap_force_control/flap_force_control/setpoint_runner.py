@@ -255,6 +255,7 @@ class SetpointRunner:
         self.positions_used = 0
         self._seeded = False    # the filter has a state to continue from
         self._locked = False    # preview shaping: the output is on the shaped trajectory
+        self._join = None       # preview shaping: (e_0, e_0', time) of the join, or None
 
     # ---------------------------------------------------------------------------- configuration
     @property
@@ -285,7 +286,8 @@ class SetpointRunner:
         old_path = self.ps.path
         self.ps = path_setpoint
         self.tracker = self._new_tracker()
-        self._locked = False   # a new shaped trajectory is joined through the filter
+        self._locked = False   # a new shaped trajectory is joined without a jump
+        self._join = None
         f = self.filter
         self.filter = ReferenceFilter(path_setpoint.limits)
         self.filter.reset(f.x, f.v)
@@ -312,6 +314,7 @@ class SetpointRunner:
         self.tracker.reset(0.0)
         self._seeded = self.last is not None
         self._locked = False
+        self._join = None
 
     def set_position(self, xyz):
         """Set the latest CNC position (X, Y, Z) of the tracked point in the path frame [m].
@@ -437,9 +440,12 @@ class SetpointRunner:
     def _shaped_step(self, dt, act):
         """Preview shaping: publish the shaped setpoint at the current arc length.
 
-        Until the output has joined the shaped trajectory (after a restart or a mode switch)
-        the reference filter leads it there; from then on the shaped force, rate and
-        acceleration are published as they are and the filter only keeps their state.
+        After a restart or a reconfiguration the output joins the shaped trajectory without a
+        jump: the difference ``e`` between the previous output and the trajectory (force and
+        rate) decays critically damped at the reference filter's bandwidth ``w``,
+        ``e(t) = (e_0 + (e_0' + w e_0) t) exp(-w t)``, and is dropped after ``12 / w``. From
+        then on the shaped force, rate and acceleration are published as they are; the filter
+        only keeps their state for a later switch.
         """
         ps, cfg = self.ps, self.config
         F, dF, ddF = (float(x) for x in ps.shaped_at(self.s, cfg.feed_override))
@@ -447,14 +453,25 @@ class SetpointRunner:
         act.force = raw < ps.limits.f_min or raw > ps.limits.f_max
         R = float(self.path.radius_at(self.s)) / MM
         f = self.filter
-        if not self._seeded:
-            self._locked = True
         if not self._locked:
-            x, v, a = self._filter(F, dt, act)
-            if abs(x - F) < 0.05 and abs(v - dF) < 5.0:
-                self._locked = True
-            else:
-                return SetpointSample(x, v, a, self.s / MM, R), act
+            if self._join is None:
+                self._join = ((f.x - F, f.v - dF, 0.0) if self._seeded and self.last is not None
+                              else None)
+                if self._join is None:
+                    self._locked = True
+            if self._join is not None:
+                e0, e1, tj = self._join
+                tj += dt
+                w = ps.limits.bandwidth
+                if w * tj >= 12.0:
+                    self._locked = True
+                else:
+                    self._join = (e0, e1, tj)
+                    c = e1 + w * e0
+                    ex = math.exp(-w * tj)
+                    F += (e0 + c * tj) * ex
+                    dF += (c - w * (e0 + c * tj)) * ex
+                    ddF += (-2.0 * w * c + w * w * (e0 + c * tj)) * ex
         self._seeded = True
         f.x, f.v = F, float(np.clip(dF, -f.limits.rate_max, f.limits.rate_max))
         f.a = float(np.clip(ddF, -f.limits.accel_max, f.limits.accel_max))
@@ -740,4 +757,10 @@ def build(values: Mapping[str, Any], previous: Build | None = None) -> Build:
     kwargs = {s.field_name: s.to_field(v[s.name]) for s in CONFIG_SPECS[PathSetpoint]}
     ps = PathSetpoint(path, model, strategy, limits, feed=cfg.default_feed, preview=cfg.lead_time,
                       dt=0.1, **kwargs)
+    if cfg.mode == 'path':
+        # computed here, not in the running generator's first step or report (about 0.1 s,
+        # plus 0.3 s once for the actuator's limits): a stall there would skip path
+        ps.feasibility(cfg.feed_override)
+        if ps.shaping == 'preview':
+            ps.shaped(cfg.feed_override)
     return Build(cfg, profiles, v['path_file'], path_file, path, ps)
