@@ -974,6 +974,9 @@ class PathSetpoint:
         if shaping not in SHAPING_MODES:
             raise ValueError(f"shaping must be one of {', '.join(SHAPING_MODES)}, got "
                              f'{shaping!r}')
+        for n, v in (('shaping_margin', shaping_margin), ('shaping_tolerance', shaping_tolerance)):
+            if isinstance(v, bool) or not isinstance(v, Real):
+                raise ValueError(f'{n} must be a real number, got {v!r}')
         if not (math.isfinite(shaping_margin) and 0 < shaping_margin <= 1):
             raise ValueError(f'shaping_margin must be in (0, 1], got {shaping_margin!r}')
         if not (math.isfinite(shaping_tolerance) and shaping_tolerance > 0):
