@@ -23,8 +23,14 @@ parameters, it tunes the main gains of one law:
   the shipped defaults, with ``reproduce_paper``'s effort for the same number of gains (three
   gains: ``maxiter`` 60, ``xatol`` 0.02, ``fatol`` 1e-3, simplex +0.5 decade, as ``tune_pid`` and
   ``tune_adrc``; four gains: ``maxfev`` 70, simplex +0.3 decade, as ``tune_afsmc``). Each trial is
-  clipped to the controller node's parameter ranges. The best trial is kept; if no trial beats the
-  defaults, the defaults are the result.
+  clipped to the controller node's parameter ranges.
+* **Path check** (``path_check``, on by default): the step and sine last 3 and 4 s; a gain set that
+  wins there can still drift or ring over a longer run with fast force changes (seen: AFSMC with a
+  high ``r2`` and a small ``dead_zone``, 0.67 instead of 0.69 N on step + sine, 2.9 instead of
+  0.14 N along the sample blade path, ringing after the leading edge). So the best candidates, by
+  cost, run along a CNC path (the sample blade section by default) on the given plant, and the
+  first that tracks it at least as well as the shipped defaults is kept; if none does (or no trial
+  beats the defaults), the defaults are the result.
 * **Model**: with ``model='plant'`` the laws that use a model (SMC, AFSMC, ADRC) get the given
   plant's state form at 60 N (``nominal.*``, paper Eq 17) and all laws the plant's dead band
   (``valve.neutral_voltage``, ``valve.band``) instead of the simulated default cell's, and the
@@ -416,7 +422,17 @@ class TuneConfig(ConfigMixin):
     maxiter, maxfev : int or None
         Nelder-Mead budget; None: reproduce_paper's for the number of gains (see module).
     quick : bool
-        Short experiments (step 0.5 s, sine 1 s) and a budget of 12 evaluations, for tests.
+        Short experiments (step 0.5 s, sine 1 s), a budget of 12 evaluations and no path check,
+        for tests and smoke checks.
+    path_check : bool
+        Check the result along a CNC path on the plant itself (:func:`path_tracking`, same noise
+        seed): the best candidates (at most ``path_candidates``, by cost) are tried in turn and the
+        first that tracks the path at least as well as the shipped defaults is kept; if none does,
+        the defaults are the result.
+    path_file : str
+        Path CSV of that check (``''``: the sample blade section).
+    path_candidates : int
+        How many candidates the path check tries.
     """
 
     samples: int = 16
@@ -426,8 +442,14 @@ class TuneConfig(ConfigMixin):
     maxiter: int | None = None
     maxfev: int | None = None
     quick: bool = False
+    path_check: bool = True
+    path_file: str = ''
+    path_candidates: int = 3
 
     def validate(self) -> str | None:
+        if isinstance(self.path_candidates, bool) or not isinstance(self.path_candidates, int) \
+                or self.path_candidates < 1:
+            return f'path_candidates must be an integer >= 1, got {self.path_candidates!r}'
         if isinstance(self.samples, bool) or not isinstance(self.samples, int) or \
                 self.samples < 1:
             return f'samples must be an integer >= 1, got {self.samples!r}'
@@ -519,6 +541,9 @@ class TuneResult:
     factors : ndarray
         The Monte Carlo factors (:func:`draw_plants`).
     config : TuneConfig
+    path : dict or None
+        The path check: ``{"defaults": N, "checked": [{gains, cost, path_mean_abs_error, kept}],
+        "kept": N or None}`` (None: not run).
     """
 
     law: str
@@ -538,6 +563,7 @@ class TuneResult:
     uncertainties: list = field(default_factory=list)
     factors: np.ndarray | None = None
     config: TuneConfig = field(default_factory=TuneConfig)
+    path: dict | None = None
 
     def tuned_gains(self) -> dict:
         """``{field: value}`` of the tuned gains (SI, configuration units)."""
@@ -566,6 +592,7 @@ class TuneResult:
                                'relative_sd': u.relative_sd} for u in self.uncertainties],
             'factors': None if self.factors is None else self.factors.tolist(),
             'evaluations': self.evaluations,
+            'path_check': self.path,
             'history': self.history,
             'wall_time': self.wall_time,
         }
@@ -623,6 +650,7 @@ def tune(law: str, plant: PlantParams, uncertainties: Sequence[Uncertainty] | No
     cost_before = _aggregate(before['total'], cfg.quantile)
     say(f'tune {law}: {len(plants)} plants, defaults -> {cost_before:.4f} N')
     cost_dm = None
+    with_model = None
     start_per, start_cost = before, cost_before
     if cfg.model in ('plant', 'auto'):
         pm, pd = plant_model(plant)
@@ -636,6 +664,7 @@ def tune(law: str, plant: PlantParams, uncertainties: Sequence[Uncertainty] | No
     bounds = _bounds(law)
 
     history: list = []
+    trials: list = []
     best = {'cost': start_cost, 'config': base, 'per': start_per}
     n = len(names)
     if cfg.quick:
@@ -670,6 +699,7 @@ def tune(law: str, plant: PlantParams, uncertainties: Sequence[Uncertainty] | No
         per = evaluate(law, c, plants, nominal=nominal, deadband=deadband, **kw)
         value = _aggregate(per['total'], cfg.quantile)
         history.append({'gains': g, 'cost': value})
+        trials.append((value, c, per))
         if value < best['cost']:
             best.update(cost=value, config=c, per=per)
         text = ' '.join(f'{k} {v:.4g}' for k, v in g.items())
@@ -681,13 +711,42 @@ def tune(law: str, plant: PlantParams, uncertainties: Sequence[Uncertainty] | No
     z0 = np.log10([getattr(base, k) if getattr(base, k) > 0 else ZERO_START[k] for k in names])
     minimize(cost, z0, method='Nelder-Mead',
              options={**budget, 'initial_simplex': z0 + np.vstack([np.zeros(n), step * np.eye(n)])})
-    improved = best['cost'] < cost_before
+    # candidates better than the shipped defaults, best first (all with the chosen model)
+    cands = sorted((t for t in trials if t[0] < cost_before), key=lambda t: t[0])
+    if nominal is not None and cost_dm < cost_before:
+        cands = sorted(cands + [(cost_dm, base, with_model)], key=lambda t: t[0])
+    if cfg.model == 'plant':
+        fallback = ((cost_dm, base, with_model), nominal, deadband)
+    else:
+        fallback = ((cost_before, base, before), None, None)
+    chosen = (cands[0], nominal, deadband) if cands else fallback
+    path_info = None
+    if cfg.path_check and not cfg.quick and cands:
+        ref = path_reference(cfg.path_file)
+        p0 = path_tracking(law, base, plant, ref, seed=cfg.seed)['mean_abs_error']
+        say(f'tune {law}: path check on the plant, defaults: mean|e| {p0:.4f} N along the path')
+        path_info = {'defaults': p0, 'checked': [], 'kept': None}
+        chosen = fallback
+        for c in cands[:cfg.path_candidates]:
+            pe = path_tracking(law, c[1], plant, ref, nominal=nominal, deadband=deadband,
+                               seed=cfg.seed)['mean_abs_error']
+            ok = pe <= p0
+            path_info['checked'].append({'gains': {k: float(getattr(c[1], k)) for k in names},
+                                         'cost': c[0], 'path_mean_abs_error': pe, 'kept': ok})
+            say(f'tune {law}: path check, candidate of cost {c[0]:.4f} N: mean|e| {pe:.4f} N '
+                + ('kept' if ok else 'worse than the defaults along the path: rejected'))
+            if ok:
+                chosen = (c, nominal, deadband)
+                path_info['kept'] = pe
+                break
+    (c_cost, c_cfg, c_per), c_nom, c_db = chosen
     return TuneResult(
-        law=law, before=base, after=best['config'], cost_before=cost_before,
-        cost_after=best['cost'], cost_defaults_model=cost_dm, per_plant_before=before,
-        per_plant_after=best['per'], nominal=nominal, deadband=deadband,
-        evaluations=len(history), history=history, improved=bool(improved),
-        wall_time=time.perf_counter() - t0, uncertainties=uncs, factors=factors, config=cfg)
+        law=law, before=base, after=c_cfg, cost_before=cost_before,
+        cost_after=c_cost, cost_defaults_model=cost_dm, per_plant_before=before,
+        per_plant_after=c_per, nominal=c_nom, deadband=c_db,
+        evaluations=len(history), history=history, improved=bool(c_cost < cost_before),
+        wall_time=time.perf_counter() - t0, uncertainties=uncs, factors=factors, config=cfg,
+        path=path_info)
 
 
 # --------------------------------------------------------------------------- gains file

@@ -72,9 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--maxfev', type=int, default=None, metavar='N',
                    help='Nelder-Mead cost evaluations (default: 70 for four gains; 12 with '
                         '--quick)')
+    p.add_argument('--path', default='', metavar='PATH_CSV',
+                   help='CNC path of the path check (default: the sample blade section)')
+    p.add_argument('--no-path-check', action='store_true',
+                   help='keep the best step + sine result without checking it along the path')
     p.add_argument('--quick', action='store_true',
-                   help='short experiments (step 0.5 s, sine 1 s), 12 evaluations: tests and '
-                        'smoke checks, not for a cell')
+                   help='short experiments (step 0.5 s, sine 1 s), 12 evaluations, no path '
+                        'check: tests and smoke checks, not for a cell')
     return p
 
 
@@ -109,7 +113,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else tn.default_uncertainties())
         cfg = tn.TuneConfig(samples=args.samples or (4 if args.quick else 16), seed=args.seed,
                             quantile=args.quantile, model=args.model, maxiter=args.maxiter,
-                            maxfev=args.maxfev, quick=args.quick)
+                            maxfev=args.maxfev, quick=args.quick,
+                            path_check=not args.no_path_check, path_file=args.path)
+        if args.path:
+            from flap_force_control.path import PolishPath
+            PolishPath.from_csv(args.path)  # refused here with file and line, not after tuning
         with open(args.out, 'a', encoding='utf-8'):
             pass  # can it be written? (before minutes of tuning)
     except (ValueError, OSError) as exc:
@@ -126,7 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               f'({datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M UTC}; '
               f'{cfg.samples} plants, seed {cfg.seed}, cost = {cfg.aggregate} of mean|e| '
               f'step + sine: defaults {res.cost_before:.4f} N, tuned {res.cost_after:.4f} N'
-              f'{"" if res.improved else ", no better trial: the defaults"}).\n'
+              f'{"" if res.improved else ", the defaults kept"}).\n'
               'ros2 run flap_force_control controller --ros-args --params-file THIS_FILE\n'
               'model: ' + ("the plant file's state form at 60 N and dead band (nominal.*, "
                            'valve.*)' if res.nominal is not None else "the node's defaults"))
@@ -147,7 +155,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if res.cost_defaults_model is not None:
         print(f"  defaults with the plant's model: {res.cost_defaults_model:.4f} N; model "
               + ('written: plant' if res.nominal is not None else "kept: the node's defaults"))
-    print(f'  gains: {gains}' + ('' if res.improved else ' (no trial beat the defaults)'))
+    if res.path is not None:
+        kept = res.path['kept']
+        print(f"  path check on the plant: defaults {res.path['defaults']:.4f} N mean|e| along the "
+              'path, ' + (f'result {kept:.4f} N' if kept is not None else
+                          f"{len(res.path['checked'])} candidate(s) worse: defaults kept"))
+    print(f'  gains: {gains}' + ('' if res.improved else ' (the shipped defaults)'))
     print(f'  wrote {args.out}' + (f' and {args.json}' if args.json else ''))
     return 0
 
