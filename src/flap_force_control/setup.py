@@ -33,6 +33,7 @@ setup(
             'setpoint_generator = flap_force_control.nodes.setpoint_node:main',
             'reproduce_paper = flap_force_control.tools.reproduce_paper:main',
             'tune_gains = flap_force_control.tools.tune_gains:main',
+            'identify_plant = flap_force_control.tools.identify_plant:main',
         ],
     },
 )
