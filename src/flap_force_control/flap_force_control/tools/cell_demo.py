@@ -537,9 +537,10 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
 
     nan = float('nan')
     values = _generator_values(path_file, args, files)
-    ps = build(values).path_setpoint
+    b = build(values)
+    ps = b.path_setpoint
     feas = ps.feasibility(float(values['feed_override']))
-    out = {'shaping': ps.shaping, 'feed_override': float(values['feed_override']),
+    out = {'shaping': b.config.shaping, 'feed_override': float(values['feed_override']),
            'path_feasible': feas['path_feasible'],
            'feed_override_needed': feas['feed_override_needed'],
            'process_error': ProcessErrorResult(nan, nan, nan, 0).to_dict()}
