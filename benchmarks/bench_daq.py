@@ -27,6 +27,8 @@ def main(argv=None) -> int:
     ap.add_argument('--seconds', type=float, default=5.0)
     ap.add_argument('--rates', type=float, nargs='+', default=[250.0, 500.0, 1000.0])
     ap.add_argument('--latencies', type=float, nargs='+', default=[0.0, 0.001, 0.002])
+    ap.add_argument('--bridge-executor', default='events', choices=('events', 'single'),
+                    help="daq_bridge's executor (default %(default)s)")
     args = ap.parse_args(argv)
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -64,14 +66,16 @@ def main(argv=None) -> int:
         return until() if until else True
 
     print(f'{"rate Hz":>8} {"latency ms":>10} {"achieved Hz":>11} {"missed":>7} '
-          f'{"exchange us":>11} {"mean |e| N":>10}')
+          f'{"exchange us":>11} {"mean |e| N":>10}  link faults in the window')
     for rate in args.rates:
+        diag.clear()   # statuses of the previous case's processes must not count for this one
         port = free_port()
         procs = [rh.start('flap_force_sim', 'virtual_io', domain,
                           ['--ros-args', '-p', f'port:={port}', '-p', 'latency:=0.0'],
                           stdout=open(os.devnull, 'w')),
                  rh.start('flap_force_sim', 'daq_bridge', domain,
-                          ['--ros-args', '-p', f'port:={port}', '-p', f'rate:={rate}'],
+                          ['--executor', args.bridge_executor, '--ros-args', '-p',
+                           f'port:={port}', '-p', f'rate:={rate}'],
                           stdout=open(os.devnull, 'w')),
                  rh.start('flap_force_control', 'controller', domain,
                           ['--ros-args', '-p', f'rate:={rate}'], stdout=open(os.devnull, 'w'))]
@@ -88,19 +92,26 @@ def main(argv=None) -> int:
                 fut = client.set_parameters([Parameter('latency', value=float(lat))])
                 spin(5.0, fut.done)
                 spin(1.0)
+                spin(3.0, lambda: 'daq_bridge: timing' in diag)
                 d0 = dict(diag.get('daq_bridge: timing', {}))
+                l0 = dict(diag.get('daq_bridge: link', {}))
                 t0 = time.monotonic()
                 spin(args.seconds)
                 t1 = time.monotonic()
                 spin(1.2)   # the next timing status covers the window
                 d1 = diag.get('daq_bridge: timing', {})
+                l1 = diag.get('daq_bridge: link', {})
+                faults = {k[6:]: int(v) - int(l0.get(k, 0)) for k, v in l1.items()
+                          if k.startswith('count_') and int(v) != int(l0.get(k, 0))}
+                faults['reconnects'] = int(l1.get('reconnects', 0)) - int(l0.get('reconnects', 0))
                 n = int(d1.get('exchanges', 0)) - int(d0.get('exchanges', 0))
                 missed = int(d1.get('missed_periods', 0)) - int(d0.get('missed_periods', 0))
                 span = args.seconds + 1.2 + (time.monotonic() - t1 - 1.2)
                 err = [abs(f - 40.0) for t, f in force if t0 <= t <= t1]
                 mae = sum(err) / len(err) if err else math.nan
                 print(f'{rate:8.0f} {lat * 1e3:10.1f} {n / span:11.0f} {missed:7d} '
-                      f'{float(d1.get("exchange_mean_us", "nan")):11.0f} {mae:10.3f}',
+                      f'{float(d1.get("exchange_mean_us", "nan")):11.0f} {mae:10.3f}  '
+                      + ' '.join(f'{k} {v}' for k, v in faults.items()),
                       flush=True)
         finally:
             for p in reversed(procs):

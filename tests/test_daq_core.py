@@ -156,3 +156,45 @@ def test_fc23_refused_by_a_module_without_it():
     mod = mb.VirtualModule(adam, lambda u: {'force': 1.0, 'pressure': 2e5})
     assert mod.set(23, 10, [0]) == 1       # illegal function
     assert mod.get(3, 50, 1) == 2          # illegal data address
+
+
+@pytest.mark.parametrize('name', ['wago_750_352', 'adam_6024'])
+def test_one_late_answer_is_swallowed_without_a_reconnect(name):
+    """A single answer later than the timeout costs one period, not the connection.
+
+    The module answers one request 60 ms late (timeout 40 ms): the loop reports ``timeout``,
+    swallows the late answer (``resyncs``), writes the safe output on the same connection and
+    goes on pairing each request with its own answer: no reconnect, the watchdog set once.
+    """
+    prof = daq.load_profile(name)
+    force = iter(range(10**9))
+    mod = mb.VirtualModule(prof, lambda u: {'force': 40.0 + (next(force) % 7) * 0.1,
+                                            'pressure': 3e5, 'position': 0.02})
+    srv = mb.VirtualServer(mod, port=0, latency=0.0, jitter=0.0)
+    late = []
+    plain = srv.response_delay
+    srv.response_delay = lambda: late.pop() if late else plain()
+    srv.start()
+    link = mb.ModbusLink(prof, '127.0.0.1', srv.port, 0.04)
+    faults, samples = [], []
+    loop = mb.BridgeLoop(prof, link, 200.0, lambda: 6.0, lambda st, d: samples.append(d),
+                         lambda n, d: faults.append(n), stale_after=0.0)
+    loop.start()
+    try:
+        deadline = time.monotonic() + 5.0
+        while len(samples) < 20 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert len(samples) >= 20, 'the loop does not run'
+        late.append(0.06)
+        time.sleep(0.4)
+        n = len(samples)
+        time.sleep(0.2)
+        assert len(samples) > n + 10, 'the loop did not resume'
+    finally:
+        loop.stop()
+        srv.stop()
+    st = loop.stats
+    assert 'timeout' in faults and faults[-1] == '', faults
+    assert st['resyncs'] == 1 and st['reconnects'] == 0 and st['connects'] == 1, st
+    forces = [d.values['force'] for d in samples[-10:]]
+    assert all(39.9 < f < 40.7 for f in forces), forces

@@ -252,6 +252,7 @@ class DaqBridgeNode(Node):
             'transaction': p.transaction, 'watchdog': wd.kind,
             'watchdog_timeout': wd.timeout if wd.kind != 'none' else 0.0,
             'connects': st['connects'], 'reconnects': st['reconnects'],
+            'resyncs': st['resyncs'],
             'safe_writes': st['safe_writes'], 'backoff': lp.backoff.current,
             'published': self.stats['published'], 'withheld': self.stats['withheld'], **counts})
 

@@ -5,8 +5,10 @@
   write then a FC 3/4 read), a best-effort safe write; every failure is a :class:`LinkFault` with a
   fault name of :data:`~.daq.FAULTS`.
 * :class:`BridgeLoop`: the bridge's loop in its own thread, which is the cell's clock: absolute
-  deadlines at the rate, one exchange per period, missed periods counted, the output driven safe on
-  any fault while the link allows, reconnection with bounded exponential backoff.
+  deadlines at the rate, one exchange per period (an exchange that overruns its period is followed
+  at once by the next: the module's answer sets the pace), missed periods counted, the output
+  driven safe on any fault while the link allows, one late answer swallowed on the same
+  connection (``resyncs``), reconnection with bounded exponential backoff otherwise.
 * :class:`VirtualModule` and :class:`VirtualServer`: a register model that behaves like a profile's
   module (input block, output block with read-back, WAGO alternative watchdog, exception responses
   for unmapped addresses and unsupported function codes) with injectable faults, served by a
@@ -183,6 +185,37 @@ class ModbusLink:
                             f'{len(regs)}', link_up=True)
         return regs
 
+    def resync(self, wait: float) -> bool:
+        """After a timeout: swallow the late answer so the next request pairs with its own.
+
+        Waits up to ``wait`` [s] for the late response, discards every byte that comes (then
+        until the socket has been quiet for 2 ms) and returns True; False when nothing came
+        (the module or the link is gone: reconnect). A Modbus TCP master that reconnects on
+        every late answer loses the watchdog set-up and a backoff each time; one that does not
+        resynchronise pairs each request with the previous one's answer.
+        """
+        import select
+
+        sock = getattr(self.client, 'socket', None) if self.client is not None else None
+        if sock is None:
+            return False
+        got = False
+        deadline = time.monotonic() + float(wait)
+        try:
+            while True:
+                left = deadline - time.monotonic() if not got else 0.002
+                if left <= 0.0:
+                    return got
+                ready, _, _ = select.select([sock], [], [], left)
+                if not ready:
+                    return got
+                data = sock.recv(4096)
+                if not data:          # orderly close by the module
+                    return False
+                got = True
+        except (OSError, ValueError):
+            return False
+
     def write_safe(self) -> bool:
         """Write the safe output once, best effort; True when the module acknowledged it."""
         if self.client is None:
@@ -269,7 +302,8 @@ class BridgeLoop:
         self.fault_detail = ''
         self.counts = {}             # fault name -> occurrences (starts of a fault and samples)
         self.stats = {'periods': 0, 'exchanges': 0, 'missed_periods': 0, 'reconnects': 0,
-                      'connects': 0, 'safe_writes': 0, 'rtt_sum': 0.0, 'rtt_max': 0.0}
+                      'connects': 0, 'safe_writes': 0, 'resyncs': 0, 'rtt_sum': 0.0,
+                      'rtt_max': 0.0}
         self.next_retry = 0.0        # monotonic time of the next connection attempt
         self._last_raw = None
         self._raw_since = 0.0
@@ -331,9 +365,13 @@ class BridgeLoop:
             next_t += self.period
             now = time.monotonic()
             if now > next_t:
-                missed = int((now - next_t) / self.period) + 1
+                # the exchange overran its period (a slow module): count the periods it covered
+                # and go again at once: waiting for the next period boundary would add up to a
+                # period of dead time to every sample; the module's answer sets the pace
+                missed = int((now - next_t) / self.period)
                 self.stats['missed_periods'] += missed
-                next_t += missed * self.period
+                next_t = now
+                continue
             delay = next_t - time.monotonic()
             if delay > 0:
                 self._stop.wait(delay) if delay > 0.002 else time.sleep(delay)
@@ -353,10 +391,15 @@ class BridgeLoop:
                 if self.link.write_safe():
                     self.stats['safe_writes'] += 1
                 return
-            # timeout or lost connection: one safe write if the socket still takes it, then
-            # reconnect from scratch (a late answer must not be taken for the next period's)
-            if exc.name == 'timeout' and self.link.write_safe():
-                self.stats['safe_writes'] += 1
+            # a timeout: wait once more for the late answer and discard it; when it came, the
+            # connection is in step again and keeps its watchdog (one safe write checks that the
+            # module answers its own request). Nothing came, or a lost connection: reconnect
+            # from scratch (a late answer must never be taken for a later period's).
+            if exc.name == 'timeout' and self.link.resync(self.link.timeout):
+                self.stats['resyncs'] += 1
+                if self.link.write_safe():
+                    self.stats['safe_writes'] += 1
+                    return
             self.link.close()
             self.next_retry = time.monotonic() + self.backoff.next()
             return
