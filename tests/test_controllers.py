@@ -196,7 +196,9 @@ def test_smc_sat_layer_scale_is_stated():
 # --------------------------------------------------------------------------- AFSMC
 def test_afsmc_first_step_and_adaptation_step_by_hand():
     nominal = NominalModel(a1=0.0, a2=0.0, d=500.0, g_intake=2.0e5, g_exhaust=1.0e5)
-    cfg = AFSMCConfig(r1=1.0e4, r2=2.0e2, k=1.0e3, tau=20.0, c1=40.0, switching='sat')
+    # sigma 0: the adaptive laws alone (the default leak is checked by test_adaptation_drift)
+    cfg = AFSMCConfig(r1=1.0e4, r2=2.0e2, k=1.0e3, tau=20.0, c1=40.0, switching='sat',
+                      sigma=0.0)
     c = make_controller('afsmc', cfg, nominal, deadband=NO_VALVE)
     np.testing.assert_allclose(c.theta_f, 500.0)
     x, dx, xd = 58.0, 30.0, 60.0

@@ -127,8 +127,9 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.dead_zone', 'No adaptation while |s| <= dead_zone.', 'N/s', 0.0, 1e7),
         S('afsmc.adapt_limit', 'No adaptation while |s| > adapt_limit (the reaching '
           'phase of a large step; inf: always adapt).', 'N/s', 0.0, inf, allow_inf=True),
-        S('afsmc.sigma', 'Sigma-modification leak towards the initial parameters.', '1/s',
-          0.0, 1e4),
+        S('afsmc.sigma', 'Sigma-modification leak towards the initial parameters (0: none, '
+          "the paper's law; without it g_hat drifts down on long holds until the loop "
+          'oscillates).', '1/s', 0.0, 1e4),
         S('afsmc.theta_f_bound', 'Box bound |theta_f - theta_f0| (inf: none).',
           'N/s^2', 0.0, inf, allow_inf=True),
         S('afsmc.inputs', "Fuzzy inputs: 'state' (x, dx/dt) or 'error' (e, de/dt).",
