@@ -128,7 +128,8 @@ def _diag_value(rig, key):
 
 
 def test_path_mode_on_sample_blade(rig_factory):
-    rig = rig_factory(mode='path', feed_override=40.0, at_end='end_force')  # 24.2 s / 40 = 0.6 s
+    # 24.2 s / 40 = 0.6 s; shaping off: the reference filter's limits (checked below)
+    rig = rig_factory(mode='path', feed_override=40.0, at_end='end_force', shaping='off')
     assert rig.spin_until(lambda: _diag_value(rig, 'path_complete') == 'true', 20.0)
     msgs = list(rig.sp)
     s = np.array([m.arc_length for m in msgs])
@@ -160,7 +161,8 @@ def test_path_mode_on_sample_blade(rig_factory):
 
 
 def test_path_mode_with_preview_shaping(rig_factory):
-    rig = rig_factory(mode='path', feed_override=40.0, at_end='hold', shaping='preview')
+    rig = rig_factory(mode='path', feed_override=40.0, at_end='hold', shaping='preview',
+                      shaping_margin=0.5)
     assert rig.spin_until(lambda: _diag_value(rig, 'path_complete') == 'true', 20.0)
     msgs = list(rig.sp)
     ps = rig.node.runner.ps

@@ -55,9 +55,10 @@
     wheel_radius: 0.008                       # [m] range 0.0001..1.0
     contact_file: ""
     smooth_length: 0.0                        # [m] range 0.0..0.1
-    shaping: "off"                            # one of off|preview
-    shaping_margin: 0.5                       # [-] range 0.01..1.0
+    shaping: "preview"                        # one of off|preview
+    shaping_margin: 0.2                       # [-] range 0.01..1.0
     shaping_tolerance: 2.0                    # [N] range 0.001..1000.0
+    shaping_horizon: 0.0                      # [s] range 0.0..600.0
     min_concave_ratio: 1.25                   # [-] range 1.001..100.0
     f_min: 10.0                               # [N] range 0.0..1000.0
     f_max: 150.0                              # [N] range 0.0..1000.0

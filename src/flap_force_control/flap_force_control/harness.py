@@ -555,5 +555,5 @@ def simulate_path(
         measured=arr['y'], true_force=arr['f'], command=arr['u'],
         limited=arr['lim'].astype(bool), arc_length=arr['s'], on_path=arr['on'].astype(bool),
         safe_state_events=int(events), feed_override=float(feed_override),
-        shaping=str(values.get('shaping', 'off')),
+        shaping=b.config.shaping,
         feasibility=ps.feasibility(float(feed_override)) if hasattr(ps, 'feasibility') else {})

@@ -712,7 +712,8 @@ def _rate_tables(limits: ActuatorLimits, dt: float):
     return lo, (n - 1) / (hi - lo), n - 1, up.tolist(), dn.tolist()
 
 
-def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = None):
+def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = None,
+                  horizon: float = math.inf):
     """Make a sampled force target feasible for the actuator, looking ahead (module docstring).
 
     Parameters
@@ -725,6 +726,13 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
         Rate and acceleration limits (already times any margin).
     x0 : float, optional
         Force at ``t_0`` [N]; default the shaped value (no constraint at the start).
+    horizon : float
+        How far ahead the shaping may anticipate [s], >= 0: after the backward pass the
+        force is kept within the target's range over ``[t_k, t_k + horizon]`` (so no rise or
+        fall starts more than ``horizon`` before the target's), and the forward pass then
+        makes it feasible again (late where the horizon is shorter than the actuator needs).
+        ``inf``: the whole window (arrives on time); 0: no anticipation (causal, the
+        actuator's rates instead of a reference filter's).
 
     Returns
     -------
@@ -756,6 +764,20 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
         v = rl[k]
         lo_k, hi_k = nxt - up[i], nxt + dn[i]
         x[k] = lo_k if v < lo_k else (hi_k if v > hi_k else v)
+    if not horizon >= 0:
+        raise ValueError(f'horizon must be >= 0 s, got {horizon!r}')
+    w = int(round(horizon / dt)) if math.isfinite(horizon) else n
+    if w < n - 1:
+        from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+        # range of the target over [t_k, t_k + horizon] (the window starts at k)
+        size = w + 1
+        origin = -(size // 2)
+        hi_w = maximum_filter1d(r, size, mode='nearest', origin=origin)
+        lo_w = minimum_filter1d(r, size, mode='nearest', origin=origin)
+        x = np.clip(np.asarray(x), lo_w, hi_w).tolist()
+        if x0 is None:
+            x0 = x[0]
     y = x
     if x0 is not None:
         y = [0.0] * n
@@ -939,16 +961,20 @@ class PathSetpoint:
         0 = off. About the contact-patch length (2a, 2-4 mm) mimics the averaging of
         the real contact and removes the spline's ringing at curvature jumps.
     shaping : {'off', 'preview'}
-        ``preview``: the setpoint is the target shaped with preview for the actuator
-        (:func:`shape_preview`, module docstring) at the feed in use, published as it is
-        (no reference filter, no ``preview`` lead: the shaping looks ahead itself); ``off``:
-        the reference filter chases the previewed target.
+        Offline trajectory (:meth:`evaluate`): ``preview`` = the target shaped with preview
+        for the actuator (:meth:`shaped`, :func:`shape_preview`) at the file's feed, without
+        the reference filter and the ``preview`` lead; ``off`` = the reference filter chases
+        the previewed target. (The online generator chooses by its own
+        ``GeneratorConfig.shaping`` and takes the shaped trajectory from :meth:`shaped_at`.)
     shaping_margin : float
         Share of the actuator's rates and acceleration the shaping uses [-], in (0, 1]
         (the rest is the controller's headroom).
     shaping_tolerance : float
         The path counts as feasible where the shaped force stays within this of the
         target [N], > 0; elsewhere :meth:`feasibility` reports the feed override needed.
+    shaping_horizon : float
+        How far ahead the preview shaping may anticipate a change [s], >= 0 (real time at
+        the feed in use; :func:`shape_preview`); longer than the path = the whole path.
     actuator : ActuatorLimits, optional
         The actuator's limits; default :func:`actuator_limits_from_plant` of the nominal
         plant over ``[f_min, f_max]`` (computed on first use, about 0.3 s).
@@ -958,8 +984,9 @@ class PathSetpoint:
                  strategy: ForceStrategy | None = None, limits: ForceLimits | None = None,
                  *, feed: float | None = None, start_time: float = 0.0, preview: float = 0.0,
                  dt: float = 1e-3, min_concave_ratio: float = 1.25, smooth_length: float = 0.0,
-                 shaping: str = 'off', shaping_margin: float = 0.5,
-                 shaping_tolerance: float = 2.0, actuator: ActuatorLimits | None = None):
+                 shaping: str = 'off', shaping_margin: float = 0.2,
+                 shaping_tolerance: float = 2.0, shaping_horizon: float = 0.0,
+                 actuator: ActuatorLimits | None = None):
         if not isinstance(path, PolishPath):
             raise TypeError('path must be a PolishPath')
         for n, v in (('start_time', start_time), ('preview', preview), ('dt', dt)):
@@ -974,7 +1001,8 @@ class PathSetpoint:
         if shaping not in SHAPING_MODES:
             raise ValueError(f"shaping must be one of {', '.join(SHAPING_MODES)}, got "
                              f'{shaping!r}')
-        for n, v in (('shaping_margin', shaping_margin), ('shaping_tolerance', shaping_tolerance)):
+        for n, v in (('shaping_margin', shaping_margin), ('shaping_tolerance', shaping_tolerance),
+                     ('shaping_horizon', shaping_horizon)):
             if isinstance(v, bool) or not isinstance(v, Real):
                 raise ValueError(f'{n} must be a real number, got {v!r}')
         if not (math.isfinite(shaping_margin) and 0 < shaping_margin <= 1):
@@ -982,11 +1010,14 @@ class PathSetpoint:
         if not (math.isfinite(shaping_tolerance) and shaping_tolerance > 0):
             raise ValueError(f'shaping_tolerance must be finite and > 0 N, got '
                              f'{shaping_tolerance!r}')
+        if not shaping_horizon >= 0:
+            raise ValueError(f'shaping_horizon must be >= 0 s, got {shaping_horizon!r}')
         if actuator is not None and not isinstance(actuator, ActuatorLimits):
             raise TypeError('actuator must be an ActuatorLimits')
         self.shaping = shaping
         self.shaping_margin = float(shaping_margin)
         self.shaping_tolerance = float(shaping_tolerance)
+        self.shaping_horizon = float(shaping_horizon)
         self._actuator = actuator
         self._shaped = {}
         self._feasibility = {}
@@ -1073,7 +1104,8 @@ class PathSetpoint:
             n = int(math.ceil(T / h)) + 1
             t = np.arange(n) * h
             tau = np.minimum(t * k, self.duration)
-            F, dF, ddF = shape_preview(self._target_of_tau(tau), h, self.shaping_limits)
+            F, dF, ddF = shape_preview(self._target_of_tau(tau), h, self.shaping_limits,
+                                       horizon=self.shaping_horizon)
             if len(self._shaped) > 8:
                 self._shaped.clear()
             hit = self._shaped[k] = (t * k, F, dF, ddF)

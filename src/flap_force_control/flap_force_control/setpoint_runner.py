@@ -121,6 +121,13 @@ class GeneratorConfig(ConfigMixin):
         Forward search window of the position tracker [m], > 0.
     tracked_offset : float
         Distance of the tracked point from the contact point along the surface normal [m].
+    shaping : str
+        Path setpoint: ``preview`` publishes the target shaped for the actuator
+        (:meth:`~flap_force_control.setpoint.PathSetpoint.shaped_at`: its rates and
+        acceleration times ``shaping_margin``, anticipating up to ``shaping_horizon``);
+        ``off`` publishes the reference filter chasing the target previewed by
+        ``lead_time``. Default preview, on the evidence in docs/controllers.md ("Along the
+        blade path").
 
     Raises
     ------
@@ -141,6 +148,7 @@ class GeneratorConfig(ConfigMixin):
     max_path_distance: float = 2e-3
     search_window: float = 5e-3
     tracked_offset: float = 0.0
+    shaping: str = 'preview'
 
     _prefix_reason = False
 
@@ -157,7 +165,7 @@ class GeneratorConfig(ConfigMixin):
             elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 return f'{f.name} must be a finite number, got {v!r}'
         for name, allowed in (('mode', MODES), ('progress_source', PROGRESS_SOURCES),
-                              ('at_end', AT_END)):
+                              ('at_end', AT_END), ('shaping', SHAPING_MODES)):
             if getattr(self, name) not in allowed:
                 return f'{name} must be one of {", ".join(allowed)}, got {getattr(self, name)!r}'
         for name in ('feed_override', 'default_feed', 'max_path_distance', 'search_window'):
@@ -424,7 +432,7 @@ class SetpointRunner:
         act = LimitActivity()
         if self.at_path_end and cfg.at_end == 'end_force':
             r = cfg.end_force
-        elif ps.shaping == 'preview':
+        elif cfg.shaping == 'preview':
             return self._shaped_step(dt, act)
         else:
             s_p = self.s + cfg.feed_override * self._feed(self.s) * cfg.lead_time
@@ -631,7 +639,7 @@ def _table():
         _on(PS, 'smooth_length', 'Centred moving average of the target along the path (about the '
             "contact-patch length, 2-4 mm, mimics the contact's averaging); 0 = off.", 'm', 0.0,
             0.1),
-        _on(PS, 'shaping', 'Setpoint shaping along the path: preview = the target made feasible '
+        _on(G, 'shaping', 'Setpoint shaping along the path: preview = the target made feasible '
             'for the actuator (its largest force rates and acceleration, from the plant model) '
             'looking ahead by the time the actuator needs, published without the reference '
             'filter and lead_time; off = the reference filter chases the previewed target.',
@@ -641,6 +649,9 @@ def _table():
         _on(PS, 'shaping_tolerance', 'The path is feasible where the shaped force stays within '
             'this of the target; elsewhere feed_override_needed on /diagnostics says how far '
             'to slow the feed.', 'N', 1e-3, 1000.0),
+        _on(PS, 'shaping_horizon', 'How far ahead the preview shaping may start a rise or fall '
+            'of the force (0: not at all, the actuator-limited force follows the target; 10 s '
+            'or more: the whole path, arriving exactly on time).', 's', 0.0, 600.0),
         _on(PS, 'min_concave_ratio', 'Concave radii are clipped to at least this multiple of the '
             'wheel radius.', '-', 1.001, 100.0),
         _on(FL, 'f_min', 'Smallest force along the path (contact floor; not applied to '
@@ -761,6 +772,6 @@ def build(values: Mapping[str, Any], previous: Build | None = None) -> Build:
         # computed here, not in the running generator's first step or report (about 0.1 s,
         # plus 0.3 s once for the actuator's limits): a stall there would skip path
         ps.feasibility(cfg.feed_override)
-        if ps.shaping == 'preview':
+        if cfg.shaping == 'preview':
             ps.shaped(cfg.feed_override)
     return Build(cfg, profiles, v['path_file'], path_file, path, ps)
