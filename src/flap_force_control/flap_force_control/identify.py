@@ -1,0 +1,994 @@
+"""Plant identification from a recorded bag: fit the pneumatics of one cell (ROS-free).
+
+The commissioning loop of a cell: record a run with the ``setpoint_generator`` in
+``excitation`` mode, fit the plant model to it here, check the fit on a second bag, then tune
+the gains on the fitted plant. The ``identify_plant`` command (:mod:`.tools.identify_plant`)
+is a thin wrapper around this module.
+
+Method (output error, one replay per evaluation):
+
+1. :func:`load_bag` reads ``valve_command`` and ``force`` (needed), ``chamber_pressure`` and
+   ``cylinder_state`` (used when present) with :func:`flap_force_control.bagio.open_reader`;
+   :func:`prepare` puts the command on a uniform grid of the control period (zero-order hold,
+   as the valve side applies it; a ``safe_state`` command or a gap longer than the valve
+   watchdog's ``command_timeout`` is the valve's safe state ``u_min``).
+2. :func:`simulate` replays that command through
+   :meth:`flap_force_sim.plant.PneumaticPlant.run_profile` (numba backend, one compiled call,
+   ``dt_sim`` 0.5 ms: more than 1000x real time) from the recorded initial state (static
+   equilibrium at the first force sample, with the recorded chamber pressure and slide
+   position where the bag has them).
+3. :func:`identify` fits, with :func:`scipy.optimize.least_squares` (trust region reflective,
+   bounds from physics, forward-difference Jacobian), the parameters of :data:`FIT_PARAMS` the
+   bag can tell: positive ones in log coordinates (``theta = ln p``), the others scaled by a
+   typical size (``theta = p / scale``). Residuals, all in newtons: force ``F_model + bias -
+   F_meas``; with ``chamber_pressure`` the piston-force equivalent ``S_q (P_model - P_meas)``.
+   With ``cylinder_state`` the contact law (``contact.E_bundle``, ``surface_position``) is
+   first fitted to the static map ``x = x_s + ((F - bias)/C_z)^(2/3)`` of the recorded
+   position (:func:`_fit_contact`); the replay then refines ``E_bundle`` (the wheel's
+   mass-on-contact mode, near 40 Hz, shows in the force) and ``surface_position`` is fitted
+   to the map again with the fitted bias. A weak prior
+   ``lambda (theta - theta_0)`` (moving a parameter by a factor e costs as much as a 2 mN
+   RMS change of every sample) keeps what the data cannot tell at its starting value.
+4. Uncertainty: ``cov = kappa s^2 (J^T J + Lambda)^-1`` in theta coordinates at the optimum,
+   ``s^2`` the residual variance and ``kappa`` the residuals' integrated autocorrelation time
+   in samples (output-error residuals are not white; without it the covariance would claim
+   far too much); correlations from ``cov``. Verdict per parameter (:func:`verdict`):
+   ``pinned``, ``poorly determined`` or ``not identifiable``, with the excitation that would
+   help.
+
+Bags the fit cannot use are refused with :class:`IdentificationError`, whose message says
+what to record: missing topics, too short (< :data:`MIN_DURATION`), or without excitation
+(the command or the force hardly moves).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from flap_force_sim.contact import ContactModel
+from flap_force_sim.params import PlantParams
+from flap_force_sim.plant import PneumaticPlant, valve_area_command
+
+__all__ = ['IdentificationError', 'Recording', 'Prepared', 'FitParam', 'FIT_PARAMS',
+           'FitResult', 'load_bag', 'prepare', 'check_recording', 'simulate', 'rms_error',
+           'identify', 'verdict', 'MIN_DURATION', 'RECORD_HINT']
+
+#: Shortest usable recording [s].
+MIN_DURATION = 8.0
+#: What to record, quoted by every refusal.
+RECORD_HINT = ('record 30 s with the setpoint_generator in excitation mode (mode excitation, '
+               'excitation.duration 30) and the recorder, topics force and valve_command (plus '
+               'chamber_pressure and cylinder_state where the cell has them)')
+#: Smallest standard deviation of the valve command that counts as excitation [V].
+MIN_COMMAND_STD = 0.02
+#: Smallest force span (5th to 95th percentile) that counts as excitation [N].
+MIN_FORCE_SPAN = 5.0
+#: Integration sub-step of the replay [s] (numba ``run_profile``: > 1000x real time).
+DT_SIM = 5e-4
+#: Force above which a sample counts as in contact [N].
+CONTACT_FORCE = 2.0
+#: Prior strength: a change of one theta unit costs this RMS force change on every sample [N].
+PRIOR_RMS = 2e-3
+#: Replay window of the fit and of the reported errors [s] (:func:`simulate`).
+WINDOW = 0.0
+#: Zero-order-hold timings tried [control periods] (:func:`prepare`'s ``lead``).
+LEADS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
+#: Forward-difference step in theta coordinates [-].
+JAC_STEP = 1e-3
+
+
+class IdentificationError(ValueError):
+    """A bag or option the identification cannot use; ``str(err)`` is one line with the fix."""
+
+
+# ------------------------------------------------------------------------------------ data
+@dataclass
+class Recording:
+    """Topics of one bag, times in seconds from the first force sample.
+
+    Attributes
+    ----------
+    path : str
+    force_t, force : ndarray
+        Force samples (``force.wrench.force.z``) [s], [N].
+    command_t, command, safe : ndarray
+        Valve commands: stamp [s], voltage [V], ``safe_state`` flag.
+    pressure_t, pressure : ndarray or None
+        Chamber pressure, absolute [s], [Pa] (None without ``chamber_pressure``).
+    position_t, position, velocity : ndarray or None
+        Slide position and velocity from ``cylinder_state`` [s], [m], [m/s].
+    """
+
+    path: str
+    force_t: np.ndarray
+    force: np.ndarray
+    command_t: np.ndarray
+    command: np.ndarray
+    safe: np.ndarray
+    pressure_t: Optional[np.ndarray] = None
+    pressure: Optional[np.ndarray] = None
+    position_t: Optional[np.ndarray] = None
+    position: Optional[np.ndarray] = None
+    velocity: Optional[np.ndarray] = None
+
+    @property
+    def has_pressure(self) -> bool:
+        """True when the bag holds chamber-pressure samples."""
+        return self.pressure is not None and self.pressure.size > 1
+
+    @property
+    def has_position(self) -> bool:
+        """True when the bag holds slide-position samples."""
+        return self.position is not None and self.position.size > 1
+
+
+def _stamp(msg) -> float:
+    st = msg.header.stamp
+    return int(st.sec) + int(st.nanosec) * 1e-9
+
+
+def load_bag(path, namespace: str = '') -> Recording:
+    """Read the topics the identification uses from one bag.
+
+    Parameters
+    ----------
+    path : path-like
+        Bag directory or ``.mcap``/``.db3`` file.
+    namespace : str
+        Namespace of the contract topics.
+
+    Returns
+    -------
+    Recording
+
+    Raises
+    ------
+    IdentificationError
+        Not a readable bag, or ``force`` / ``valve_command`` missing or empty (the message
+        lists the bag's topics and what to record).
+    """
+    from .bagio import BagError, find_topic, open_reader
+
+    path = Path(path)
+    try:
+        reader = open_reader(path)
+    except BagError as err:
+        raise IdentificationError(' '.join(str(err).split())) from None
+    try:
+        names = {k: find_topic(reader, k, namespace)
+                 for k in ('force', 'valve_command', 'chamber_pressure', 'cylinder_state')}
+        missing = [k for k in ('force', 'valve_command') if names[k] is None]
+        if missing:
+            have = ', '.join(sorted(reader.topics)) or '(none)'
+            raise IdentificationError(
+                f'{path}: bag lacks the needed topic(s) {", ".join(missing)} (has: {have}); '
+                f'{RECORD_HINT}')
+        data: Dict[str, list] = {k: [] for k in names}
+        conns = [c for c in reader.connections if c.topic in set(names.values())]
+        by_topic = {v: k for k, v in names.items() if v}
+        try:
+            for conn, _, raw in reader.messages(connections=conns):
+                k = by_topic[conn.topic]
+                msg = reader.deserialize(raw, conn.msgtype)
+                t = _stamp(msg)
+                if k == 'force':
+                    data[k].append((t, float(msg.wrench.force.z)))
+                elif k == 'valve_command':
+                    data[k].append((t, float(msg.voltage), bool(msg.safe_state)))
+                elif k == 'chamber_pressure':
+                    data[k].append((t, float(msg.fluid_pressure)))
+                elif len(msg.position):
+                    v = float(msg.velocity[0]) if len(msg.velocity) else math.nan
+                    data[k].append((t, float(msg.position[0]), v))
+        except IdentificationError:
+            raise
+        except Exception as err:  # undecodable or cut bag: one line
+            reason = ' '.join(str(err).split())[:200] or type(err).__name__
+            raise IdentificationError(f'{path}: cannot read bag: {reason}') from None
+    finally:
+        reader.close()
+    for k in ('force', 'valve_command'):
+        if len(data[k]) < 2:
+            raise IdentificationError(f'{path}: topic {names[k]} has {len(data[k])} message(s); '
+                                      f'{RECORD_HINT}')
+
+    def arr(k):
+        a = np.array(sorted(data[k]), dtype=float)
+        return a if a.size else None
+
+    f, c, p, s = arr('force'), arr('valve_command'), arr('chamber_pressure'), arr('cylinder_state')
+    t0 = f[0, 0]
+    rec = Recording(str(path), f[:, 0] - t0, f[:, 1], c[:, 0] - t0, c[:, 1], c[:, 2] > 0.5)
+    if p is not None and len(p) > 1:
+        rec.pressure_t, rec.pressure = p[:, 0] - t0, p[:, 1]
+    if s is not None and len(s) > 1:
+        rec.position_t, rec.position, rec.velocity = s[:, 0] - t0, s[:, 1], s[:, 2]
+    return rec
+
+
+@dataclass
+class Prepared:
+    """A recording on the replay's grid.
+
+    Attributes
+    ----------
+    rec : Recording
+    t0 : float
+        Grid start in recording time [s].
+    dt : float
+        Control period of the grid [s].
+    u : ndarray, shape (K,)
+        Valve voltage held over each period [V].
+    ts : ndarray, shape (m,)
+        Model sample instants from the grid start [s] (``k / sensor_rate``).
+    force : ndarray, shape (m,)
+        Measured force at ``ts`` (linear interpolation) [N].
+    pressure : ndarray or None
+        Measured chamber pressure at ``ts`` [Pa].
+    position : ndarray or None
+        Measured slide position at ``ts`` [m].
+    contact : ndarray of bool or None
+        Samples where the position residual applies (measured force > ``CONTACT_FORCE``).
+    f0, p0, x0, v0 : float
+        Measured force [N], pressure [Pa], position [m], velocity [m/s] at the grid start
+        (NaN where not recorded).
+    lead : float
+        Zero-order-hold timing used [control periods] (:func:`prepare`).
+    options : dict
+        The other keyword arguments :func:`prepare` was called with.
+    """
+
+    rec: Recording
+    t0: float
+    dt: float
+    u: np.ndarray
+    ts: np.ndarray
+    force: np.ndarray
+    pressure: Optional[np.ndarray]
+    position: Optional[np.ndarray]
+    contact: Optional[np.ndarray]
+    f0: float
+    p0: float
+    x0: float
+    v0: float
+    lead: float = 0.5
+    options: dict = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        """Length of the replay [s]."""
+        return self.u.size * self.dt
+
+
+def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = None,
+            end: float | None = None, command_timeout: float = 0.1,
+            u_safe: float = 0.0, lead: float = 0.5) -> Prepared:
+    """Put a recording on the replay grid.
+
+    Parameters
+    ----------
+    rec : Recording
+    sensor_rate : float
+        The model's sample rate [Hz] (the grid's period is the median command interval).
+    start, end : float, optional
+        Span to use [s from the first force sample] (default: where both topics overlap).
+    command_timeout : float
+        Valve watchdog of the valve side [s]: a longer gap between commands is the safe state.
+    u_safe : float
+        Voltage of the valve's safe state [V].
+    lead : float
+        Timing of the zero-order hold, in control periods [-]: the period that begins at
+        ``g`` holds the latest command stamped before ``g + lead dt`` (0.5: the command
+        nearest the period's middle; about 1 for a valve side that applies a command at its
+        next tick; :func:`identify` picks it from the data).
+
+    Returns
+    -------
+    Prepared
+
+    Raises
+    ------
+    IdentificationError
+        The span is empty or shorter than :data:`MIN_DURATION`.
+    """
+    ct, cu = rec.command_t, np.where(rec.safe, u_safe, rec.command)
+    dt = round(float(np.median(np.diff(ct))), 7)   # 1 ms, not 0.99999999999989 ms
+    if not (dt > 0 and math.isfinite(dt)):
+        raise IdentificationError(f'{rec.path}: valve_command stamps do not advance')
+    a = max(ct[0], rec.force_t[0]) if start is None else max(start, ct[0], rec.force_t[0])
+    b = min(ct[-1] + dt, rec.force_t[-1]) if end is None else min(end, ct[-1] + dt,
+                                                                   rec.force_t[-1])
+    K = int(math.floor((b - a) / dt + 1e-9))
+    if K * dt < MIN_DURATION:
+        raise IdentificationError(
+            f'{rec.path}: too short: {max(K * dt, 0.0):.1f} s of force and valve_command '
+            f'together, at least {MIN_DURATION:g} s needed; {RECORD_HINT}')
+    grid = a + np.arange(K) * dt
+    idx = np.searchsorted(ct, grid + lead * dt, side='right') - 1
+    u = cu[np.maximum(idx, 0)]
+    age = grid + lead * dt - ct[np.maximum(idx, 0)]
+    u = np.where((idx < 0) | (age > command_timeout), u_safe, u)
+    m = int(math.floor(K * dt * sensor_rate + 1e-6))
+    ts = np.arange(1, m + 1) / sensor_rate
+    ts = ts[ts <= K * dt + 1e-9]
+    force = np.interp(a + ts, rec.force_t, rec.force)
+    n0 = max(1, int(np.searchsorted(rec.force_t, a + 0.005)))
+    f0 = float(np.median(rec.force[max(0, n0 - 5):n0 + 1]))
+    pressure = position = contact = None
+    p0 = x0 = v0 = math.nan
+    if rec.has_pressure:
+        pressure = np.interp(a + ts, rec.pressure_t, rec.pressure)
+        p0 = float(np.interp(a, rec.pressure_t, rec.pressure))
+    if rec.has_position:
+        position = np.interp(a + ts, rec.position_t, rec.position)
+        x0 = float(np.interp(a, rec.position_t, rec.position))
+        v0 = float(np.interp(a, rec.position_t, np.nan_to_num(rec.velocity)))
+        contact = force > CONTACT_FORCE
+    return Prepared(rec, a, dt, u, ts, force, pressure, position, contact, f0, p0, x0, v0,
+                    lead, dict(sensor_rate=sensor_rate, start=start, end=end,
+                               command_timeout=command_timeout, u_safe=u_safe))
+
+
+def check_recording(d: Prepared) -> None:
+    """Refuse a recording without excitation.
+
+    Raises
+    ------
+    IdentificationError
+        The valve command or the force hardly changes, or the wheel is never in contact.
+    """
+    p = d.rec.path
+    su = float(np.std(d.u))
+    lo, hi = np.percentile(d.force, [5.0, 95.0])
+    if su < MIN_COMMAND_STD:
+        raise IdentificationError(
+            f'{p}: no excitation: the valve command hardly changes (std {su:.3g} V, at least '
+            f'{MIN_COMMAND_STD:g} V needed); {RECORD_HINT}')
+    if hi < CONTACT_FORCE:
+        raise IdentificationError(
+            f'{p}: the wheel is not in contact (95th percentile of the force {hi:.3g} N); '
+            f'{RECORD_HINT}')
+    if hi - lo < MIN_FORCE_SPAN:
+        raise IdentificationError(
+            f'{p}: no excitation: the force spans only {hi - lo:.3g} N (5th to 95th '
+            f'percentile; at least {MIN_FORCE_SPAN:g} N needed); {RECORD_HINT}')
+
+
+# ------------------------------------------------------------------------------ parameters
+@dataclass(frozen=True)
+class FitParam:
+    """One parameter the fit may move.
+
+    Attributes
+    ----------
+    name : str
+        ``PlantParams`` field, ``contact.E_bundle``, or ``friction_static`` (fitted as its
+        excess over ``friction_coulomb``).
+    unit : str
+    log : bool
+        Fit ``ln p`` (positive parameters) instead of ``p / scale``.
+    lo, hi : float
+        Physical bounds [unit].
+    scale : float
+        Typical size of a linear parameter [unit].
+    needs : str
+        ``''``, ``'pressure'`` or ``'position'``: only fitted when the bag has that topic.
+    pinned_at, poor_at : float
+        Uncertainty thresholds of the verdict: relative for log parameters, absolute [unit]
+        for linear ones.
+    helps : str
+        What excitation would pin it down.
+    default : bool
+        Fitted unless ``names`` says otherwise (the others on request only).
+    """
+
+    name: str
+    unit: str
+    log: bool
+    lo: float
+    hi: float
+    scale: float = 1.0
+    needs: str = ''
+    pinned_at: float = 0.1
+    poor_at: float = 0.5
+    helps: str = ''
+    default: bool = True
+
+
+#: Candidate parameters, in the order of the report.
+FIT_PARAMS = (
+    FitParam('valve_area_max', 'm^2', True, 1e-8, 1e-4,
+             helps='fast, large force changes that open the valve wide (raise excitation.amplitude '
+                   'or excitation.f_hi)'),
+    FitParam('valve_tau', 's', True, 2e-4, 0.05,
+             helps='content near and above 5 Hz (raise excitation.f_hi)'),
+    FitParam('u_deadband_low', 'V', False, 3.0, 5.0, scale=0.1, pinned_at=0.02, poor_at=0.1,
+             helps='falling force steps and long holds at several levels (prbs, lower '
+                   'excitation.f_lo)'),
+    FitParam('u_deadband_high', 'V', False, 5.0, 7.0, scale=0.1, pinned_at=0.02, poor_at=0.1,
+             helps='rising force steps and long holds at several levels (prbs, lower '
+                   'excitation.f_lo)'),
+    FitParam('dead_volume', 'm^3', True, 1e-7, 1e-3, default=False,
+             helps='slide travel: in contact the chamber volume hardly changes, so a bag tells '
+                   'only valve area / volume and leakage / volume; give the measured dead and '
+                   'tube volume in --base, or record an approach from a gap'),
+    FitParam('leak_coefficient', 'kg/(s Pa)', True, 1e-14, 1e-8,
+             helps='long holds at high force (lower excitation.f_lo, longer duration)'),
+    FitParam('friction_coulomb', 'N', True, 0.01, 200.0,
+             helps='force reversals at low slide speed, and chamber_pressure recorded (friction '
+                   'is the gap between piston force and contact force)'),
+    FitParam('friction_static', 'N', True, 1e-3, 200.0,
+             helps='many reversals from rest (prbs with short holds) and chamber_pressure '
+                   'recorded', default=False),
+    FitParam('viscous', 'N s/m', True, 0.1, 1e4,
+             helps='fast slide motion: larger, faster force changes', default=False),
+    FitParam('contact.E_bundle', 'Pa', True, 1e5, 1e10,
+             helps='cylinder_state (slide position) recorded over a wide force range (raise '
+                   'excitation.amplitude)'),
+    FitParam('surface_position', 'm', False, 0.0, 1.0, scale=1e-3, needs='position',
+             pinned_at=1e-5, poor_at=1e-4, helps='cylinder_state recorded at low force'),
+    FitParam('sensor_bias', 'N', False, -200.0, 200.0, scale=1.0, pinned_at=0.2, poor_at=1.0,
+             helps='chamber_pressure recorded, or a moment with the wheel off the part'),
+    FitParam('p_supply', 'Pa', False, 1.5e5, 2.0e6, scale=1e5, needs='pressure', pinned_at=1e4,
+             poor_at=5e4, helps='chamber_pressure recorded with the valve wide open (fast rises to '
+                                'high force)'),
+)
+_BY_NAME = {p.name: p for p in FIT_PARAMS}
+
+
+def _get(params: PlantParams, name: str) -> float:
+    if name == 'contact.E_bundle':
+        return float(params.contact.E_bundle)
+    return float(getattr(params, name))
+
+
+def _apply(base: PlantParams, values: Dict[str, float]) -> PlantParams:
+    """Return ``base`` with the fitted values (names of :data:`FIT_PARAMS`) set; validated."""
+    changes = {k: v for k, v in values.items() if k != 'contact.E_bundle'}
+    if 'contact.E_bundle' in values:
+        changes['contact'] = dataclasses.replace(base.contact, E_bundle=values['contact.E_bundle'])
+    if 'friction_coulomb' in changes and 'friction_static' not in changes:
+        # breakaway friction scales with the Coulomb friction (the ratio of the start model)
+        changes['friction_static'] = (changes['friction_coulomb'] * base.friction_static
+                                      / base.friction_coulomb)
+    return dataclasses.replace(base, **changes)
+
+
+# ------------------------------------------------------------------------------ the model
+def _model(params: PlantParams) -> PlantParams:
+    """Return the replay's copy of ``params``: noise-free, no bias (the residual adds it)."""
+    return dataclasses.replace(params, sensor_noise_rms=0.0, pressure_noise_rms=0.0,
+                               sensor_bias=0.0)
+
+
+def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
+              t0: float) -> None:
+    """Reset ``plant`` at time ``t0`` to the recorded state at model sample ``j`` (-1: start).
+
+    Static equilibrium at the measured force; then the measured chamber pressure, slide
+    position and velocity where the bag has them, the spool at the steady state of the held
+    command and, with pressure and force known, the friction state that balances them.
+    """
+    if j < 0:
+        F0, P0, x0, v0 = d.f0, d.p0, d.x0, d.v0
+    else:
+        lo, hi = max(0, j - 2), j + 3
+        F0 = float(np.median(d.force[lo:hi]))
+        P0 = float(np.median(d.pressure[lo:hi])) if d.pressure is not None else math.nan
+        x0 = float(d.position[j]) if d.position is not None else math.nan
+        v0 = math.nan
+    F0 -= params.sensor_bias
+    done = False
+    if F0 > 0.5:
+        try:
+            plant.reset(force=F0, t0=t0)
+            done = True
+        except ValueError:
+            pass
+    if not done:
+        gap = 0.0
+        if math.isfinite(x0):
+            gap = min(max(params.surface_position - x0, 0.0), params.surface_position)
+        plant.reset(gap=gap, t0=t0)
+    X = plant.state
+    if done or j >= 0:  # mid-run: the spool (3 ms) is where the held command puts it
+        k = min(max(int(round(t0 / d.dt)), 0), d.u.size - 1)
+        X[0, 0] = float(valve_area_command(d.u[k], params))
+    if math.isfinite(P0):
+        X[0, 1] = min(max(P0, params.p_atm), params.p_supply)
+        if done and params.bristle_stiffness > 0:
+            # friction that balances piston and contact force, as a bristle deflection
+            Ff = params.piston_area * (X[0, 1] - params.p_atm) - F0 + params.mass * (
+                params.gravity * math.cos(params.tilt_angle))
+            Ff = min(max(Ff, -params.friction_static), params.friction_static)
+            X[0, 4] = Ff / params.bristle_stiffness
+    if math.isfinite(x0) and done:
+        X[0, 2] = min(max(x0, 0.0), params.stroke)
+    if math.isfinite(v0):
+        X[0, 3] = v0
+    plant.state = X
+
+
+def simulate(params: PlantParams, d: Prepared, window: float = 0.0):
+    """Replay the recorded command through the model from the recorded state.
+
+    Parameters
+    ----------
+    params : PlantParams
+        Model parameters (noise switched off here; ``sensor_bias`` added to the force).
+    d : Prepared
+    window : float
+        0: one free run over the whole recording from its initial state. > 0: the recording
+        is cut into windows of this length [s], each replayed from the recorded state at its
+        start (what the model predicts ``window`` seconds ahead; bounds the drift an open-loop
+        replay of a closed-loop record accumulates from timing jitter).
+
+    Returns
+    -------
+    (force, pressure) : tuple of ndarray, shape (m,)
+        Modelled sensor force [N] and chamber pressure [Pa] at ``d.ts``.
+
+    Raises
+    ------
+    FloatingPointError
+        The model diverged for these parameters.
+    """
+    p = _model(params)
+    plant = PneumaticPlant(p, seed=0, dt_sim=DT_SIM, backend='numba')
+    K = d.u.size
+    step = K if window <= 0 else max(1, int(round(window / d.dt)))
+    Fs, Ps = [], []
+    for k0 in range(0, K, step):
+        k1 = min(K, k0 + step)
+        t0 = k0 * d.dt
+        j = -1 if k0 == 0 else int(np.searchsorted(d.ts, t0 - 1e-9)) - 1
+        _state_at(plant, params, d, j, t0)
+        out = plant.run_profile(d.u[k0:k1], d.dt)
+        Fs.append(out.force[:, 0])
+        Ps.append(out.pressure[:, 0])
+    m = d.ts.size
+    F = np.concatenate(Fs)[:m] + params.sensor_bias
+    P = np.concatenate(Ps)[:m]
+    if F.size < m:  # fewer samples than the grid (rounding at the very end): pad
+        F = np.concatenate([F, np.full(m - F.size, F[-1])])
+        P = np.concatenate([P, np.full(m - P.size, P[-1])])
+    return F, P
+
+
+def rms_error(params: PlantParams, d: Prepared, window: float = 0.0) -> float:
+    """RMS of modelled minus measured force [N] (inf if the model diverges).
+
+    ``window`` as for :func:`simulate`.
+    """
+    try:
+        F, _ = simulate(params, d, window)
+    except FloatingPointError:
+        return math.inf
+    return float(np.sqrt(np.mean((F - d.force) ** 2)))
+
+
+# ------------------------------------------------------------------------------ the fit
+@dataclass
+class FitResult:
+    """Outcome of :func:`identify`.
+
+    Attributes
+    ----------
+    params : PlantParams
+        The fitted plant.
+    start : PlantParams
+        Where the fit started (the nominal model).
+    names : list of str
+        Fitted parameters (names of :data:`FIT_PARAMS`).
+    values, uncertainty : dict
+        Fitted value and one-sigma uncertainty per name [SI unit of the parameter].
+    correlation : ndarray, shape (n, n)
+        Correlation matrix of the fitted parameters (order of ``names``).
+    verdicts : dict
+        Per name: ``{'verdict', 'relative_uncertainty' or 'uncertainty', 'correlated_with',
+        'help'}``.
+    rms_error : float
+        Force RMS error of the fitted model on the training recording [N].
+    nominal_rms_error : float
+        Same for the starting model [N].
+    kappa : float
+        Integrated autocorrelation time of the residuals [samples] (covariance inflation).
+    nfev : int
+        Model replays the fit took.
+    wall_time : float
+        Wall time of the fit [s].
+    message : str
+        The optimiser's termination message.
+    fixed : dict
+        Parameters not fitted and why (e.g. ``p_supply``: no chamber_pressure in the bag).
+    train : Prepared or None
+        The training recording as fitted (with the chosen zero-order-hold ``lead``).
+    window : float
+        Replay window of the fit and of ``rms_error`` [s].
+    free_run_rms_error : float
+        Force RMS error of one free run over the whole training recording [N].
+    """
+
+    params: PlantParams
+    start: PlantParams
+    names: List[str]
+    values: Dict[str, float]
+    uncertainty: Dict[str, float]
+    correlation: np.ndarray
+    verdicts: Dict[str, dict]
+    rms_error: float
+    nominal_rms_error: float
+    kappa: float
+    nfev: int
+    wall_time: float
+    message: str
+    fixed: Dict[str, str] = field(default_factory=dict)
+    train: Optional[Prepared] = None
+    window: float = WINDOW
+    free_run_rms_error: float = math.nan
+
+
+def _autocorr_time(r: np.ndarray, max_lag: int = 2000) -> float:
+    """Integrated autocorrelation time ``1 + 2 sum rho_k`` up to the first negative ``rho_k``."""
+    r = np.asarray(r, dtype=float) - np.mean(r)
+    n = r.size
+    if n < 4 or not np.any(r):
+        return 1.0
+    f = np.fft.rfft(r, 2 * n)
+    ac = np.fft.irfft(f * np.conj(f))[:min(max_lag, n - 1)]
+    ac = ac / ac[0]
+    neg = np.flatnonzero(ac < 0)
+    stop = int(neg[0]) if neg.size else ac.size
+    return float(max(1.0, 1.0 + 2.0 * np.sum(ac[1:stop])))
+
+
+#: Parameters fitted from the slide position's static map instead of the replay.
+CONTACT_PARAMS = ('surface_position',)
+#: Smallest force of the samples the contact map uses [N].
+CONTACT_FIT_FORCE = 5.0
+
+
+def _fit_contact(d: Prepared, params: PlantParams, names: Sequence[str]):
+    """Fit the contact law to the recorded slide position: ``x = x_s + ((F - b) / C_z)^(2/3)``.
+
+    ``F`` the measured force, ``b`` the fitted sensor bias, samples above
+    :data:`CONTACT_FIT_FORCE`. The contact stiffness hardly shows in the force replay (the
+    slide barely moves in contact), so it is taken from this static map; the uncertainty is
+    ``kappa s^2 (J^T J)^-1`` as for the replay.
+
+    Returns
+    -------
+    (PlantParams, values, uncertainties, verdicts)
+        ``verdicts['_corr']`` holds the correlation matrix of ``names``.
+    """
+    from scipy.optimize import least_squares
+
+    use = d.force - params.sensor_bias > CONTACT_FIT_FORCE
+    if int(np.sum(use)) < 100:
+        raise IdentificationError(f'{d.rec.path}: fewer than 100 samples above '
+                                  f'{CONTACT_FIT_FORCE:g} N for the contact map; {RECORD_HINT}')
+    F = d.force[use] - params.sensor_bias
+    x = d.position[use]
+    fps = [_BY_NAME[n] for n in names]
+
+    def apply(th):
+        vals = {fp.name: (math.exp(t) if fp.log else t * fp.scale) for fp, t in zip(fps, th,
+                                                                                    strict=True)}
+        return _apply(params, vals), vals
+
+    def resid(th):
+        p, _ = apply(th)
+        Cz = float(ContactModel(p.contact).force_coefficient(p.curvature_radius))
+        return (x - p.surface_position - (F / Cz) ** (2.0 / 3.0)) / 1e-6   # [um]
+
+    th0 = np.array([math.log(_get(params, fp.name)) if fp.log else _get(params, fp.name)
+                    / fp.scale for fp in fps])
+    lo = np.array([math.log(fp.lo) if fp.log else fp.lo / fp.scale for fp in fps])
+    hi = np.array([math.log(fp.hi) if fp.log else fp.hi / fp.scale for fp in fps])
+    sol = least_squares(resid, np.clip(th0, lo, hi), bounds=(lo, hi), x_scale=1.0)
+    p, vals = apply(sol.x)
+    r = sol.fun
+    s2 = float(np.sum(r ** 2) / max(r.size - len(fps), 1))
+    J = sol.jac
+    cov = _autocorr_time(r) * s2 * np.linalg.pinv(J.T @ J)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        corr = np.nan_to_num(cov / np.outer(sd, sd))
+    unc, verd = {}, {}
+    for i, fp in enumerate(fps):
+        unc[fp.name] = float(vals[fp.name] * sd[i] if fp.log else fp.scale * sd[i])
+        strong = [(names[j], corr[i, j]) for j in range(len(fps))
+                  if j != i and abs(corr[i, j]) > 0.9]
+        verd[fp.name] = verdict(fp, vals[fp.name], unc[fp.name], sd[i], strong)
+    verd['_corr'] = corr
+    return p, {k: float(v) for k, v in vals.items()}, unc, verd
+
+
+def verdict(fp: FitParam, value: float, sigma: float, theta_sigma: float,
+            corr_with: Sequence[tuple]) -> dict:
+    """Give the identifiability verdict of one parameter.
+
+    Parameters
+    ----------
+    fp : FitParam
+    value : float
+        Fitted value [unit].
+    sigma : float
+        One-sigma uncertainty [unit].
+    theta_sigma : float
+        Uncertainty in fit coordinates (relative for log parameters) [-].
+    corr_with : sequence of (name, rho)
+        Other parameters it is strongly correlated with (|rho| > 0.9).
+
+    Returns
+    -------
+    dict
+        ``verdict`` (``pinned`` / ``poorly determined`` / ``not identifiable``), the
+        uncertainty measure, ``correlated_with`` and ``help`` (empty when pinned).
+    """
+    x = theta_sigma if fp.log else sigma
+    out: dict = {}
+    if fp.log:
+        out['relative_uncertainty'] = float(theta_sigma)
+    if x <= fp.pinned_at:
+        v = 'pinned'
+    elif x <= fp.poor_at:
+        v = 'poorly determined'
+    else:
+        v = 'not identifiable'
+    out['verdict'] = v
+    out['correlated_with'] = {n: round(float(r), 3) for n, r in corr_with}
+    helps = fp.helps if v != 'pinned' else ''
+    if v != 'pinned' and corr_with:
+        helps += ('; it trades off against ' + ', '.join(n for n, _ in corr_with)
+                  + ' in this bag')
+    out['help'] = helps
+    return out
+
+
+def best_lead(d: Prepared, params: PlantParams, window: float = WINDOW,
+              leads: Sequence[float] = LEADS) -> Prepared:
+    """Re-grid ``d`` with the zero-order-hold timing (``lead``) that ``params`` fits best.
+
+    The command's timing against the force samples depends on the valve side (plant_sim
+    applies a command at its next tick, a DAQ module at its next exchange); a wrong period
+    costs newtons in an open-loop replay of a closed-loop record.
+    """
+    best, best_rms = d, rms_error(params, d, window)
+    for lead in leads:
+        if lead == d.lead:
+            continue
+        c = prepare(d.rec, lead=lead, **d.options)
+        r = rms_error(params, c, window)
+        if r < best_rms:
+            best, best_rms = c, r
+    return best
+
+
+def identify(train: Prepared, start: PlantParams | None = None,
+             names: Sequence[str] | None = None, max_nfev: int = 60,
+             progress: Callable[[int, float], None] | None = None,
+             window: float = WINDOW, leads: Sequence[float] | None = LEADS) -> FitResult:
+    """Fit the plant model to one prepared recording.
+
+    Parameters
+    ----------
+    train : Prepared
+        The training recording (:func:`prepare`, checked with :func:`check_recording`).
+    start : PlantParams, optional
+        Starting (nominal) model, e.g. the cell's known geometry; default ``PlantParams()``.
+    names : sequence of str, optional
+        Parameters to fit (default: every one of :data:`FIT_PARAMS` the bag's topics allow).
+    max_nfev : int
+        Largest number of optimiser iterations (each costs ``n + 1`` replays).
+    progress : callable, optional
+        Called as ``progress(replays, rms_error)`` after each residual evaluation.
+    window : float
+        Replay window [s] (:func:`simulate`); 0 fits one free run.
+    leads : sequence of float, optional
+        Zero-order-hold timings to choose from (:func:`best_lead`) with the fitted model; when
+        another one fits better the fit is repeated with it. None keeps ``train.lead``.
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    IdentificationError
+        An unknown parameter name, or the starting model diverges on this recording.
+    """
+    from scipy.optimize import least_squares
+
+    t_start = time.perf_counter()
+    start = PlantParams() if start is None else start
+    check_recording(train)
+    fixed: Dict[str, str] = {}
+    if names is None:
+        names = []
+        for fp in FIT_PARAMS:
+            if not fp.default:
+                fixed[fp.name] = 'not fitted by default (name it to fit it)'
+            elif fp.needs == 'pressure' and train.pressure is None:
+                fixed[fp.name] = 'not fitted: the bag has no chamber_pressure'
+            elif fp.needs == 'position' and train.position is None:
+                fixed[fp.name] = 'not fitted: the bag has no cylinder_state (slide position)'
+            else:
+                names.append(fp.name)
+    names = list(names)
+    for n in names:
+        if n not in _BY_NAME:
+            raise IdentificationError(f'unknown parameter {n!r} (known: '
+                                      f'{", ".join(_BY_NAME)})')
+    contact_names = [n for n in names if n in CONTACT_PARAMS]
+    names = [n for n in names if n not in CONTACT_PARAMS]
+    if contact_names:
+        if train.position is None:
+            raise IdentificationError(f'{train.rec.path}: {", ".join(contact_names)} need '
+                                      'cylinder_state (the slide position) in the bag')
+        # the contact law from the position's static map first: the replay depends on it (the
+        # wheel's mass-on-contact mode is near 40 Hz) and starts from the recorded position
+        pre = contact_names + (['contact.E_bundle'] if 'contact.E_bundle' in names else [])
+        start = _fit_contact(train, start, pre)[0]
+    fps = [_BY_NAME[n] for n in names]
+    has_static = 'friction_static' in names
+
+    def value_of(p: PlantParams, fp: FitParam) -> float:
+        if fp.name == 'friction_static':
+            return max(p.friction_static - p.friction_coulomb, 1e-3)
+        return _get(p, fp.name)
+
+    def to_theta(p: PlantParams) -> np.ndarray:
+        out = []
+        for fp in fps:
+            v = min(max(value_of(p, fp), fp.lo), fp.hi)
+            out.append(math.log(v) if fp.log else v / fp.scale)
+        return np.array(out)
+
+    lo = np.array([math.log(fp.lo) if fp.log else fp.lo / fp.scale for fp in fps])
+    hi = np.array([math.log(fp.hi) if fp.log else fp.hi / fp.scale for fp in fps])
+
+    def from_theta(th) -> Dict[str, float]:
+        vals = {}
+        for fp, x in zip(fps, th, strict=True):
+            vals[fp.name] = math.exp(x) if fp.log else x * fp.scale
+        if has_static:
+            fc = vals.get('friction_coulomb', start.friction_coulomb)
+            vals['friction_static'] = fc + vals['friction_static']
+        return vals
+
+    def params_at(th) -> PlantParams:
+        return _apply(start, from_theta(th))
+
+    th0 = to_theta(start)
+    m = train.ts.size
+    lam = math.sqrt(m) * PRIOR_RMS
+    Sq = start.piston_area
+    cache: Dict[bytes, np.ndarray] = {}
+    count = [0]
+
+    def data_residual(th) -> np.ndarray:
+        key = np.asarray(th, float).tobytes()
+        if key in cache:
+            return cache[key]
+        p = params_at(th)
+        try:
+            F, P = simulate(p, train, window)
+            parts = [F - train.force]
+            if train.pressure is not None:
+                parts.append(Sq * (P - train.pressure))
+            r = np.concatenate(parts)
+            if not np.all(np.isfinite(r)):
+                raise FloatingPointError('non-finite model output')
+        except (FloatingPointError, ValueError):
+            r = None
+        if r is None:
+            r = np.full(m * (2 if train.pressure is not None else 1), 1e3)
+        count[0] += 1
+        if progress is not None:
+            progress(count[0], float(np.sqrt(np.mean(r[:m] ** 2))))
+        if len(cache) > 64:
+            cache.clear()
+        cache[key] = r
+        return r
+
+    def residual(th):
+        return np.concatenate([data_residual(th), lam * (np.asarray(th) - th0)])
+
+    def jac(th):
+        r0 = data_residual(th)
+        J = np.empty((r0.size + len(th), len(th)))
+        for i in range(len(th)):
+            h = JAC_STEP if th[i] + JAC_STEP <= hi[i] else -JAC_STEP
+            t1 = np.array(th, dtype=float)
+            t1[i] += h
+            J[:r0.size, i] = (data_residual(t1) - r0) / h
+        J[r0.size:] = lam * np.eye(len(th))
+        return J
+
+    nominal = rms_error(start, train, window)
+    if not math.isfinite(nominal):
+        raise IdentificationError(f'{train.rec.path}: the starting model diverges on this '
+                                  'recording; check the start parameters (--base)')
+    def solve(x0):
+        return least_squares(residual, np.clip(x0, lo, hi), jac=jac, bounds=(lo, hi),
+                             method='trf', tr_solver='lsmr', x_scale=1.0, max_nfev=max_nfev,
+                             xtol=1e-8,
+                             ftol=1e-8, gtol=1e-8)
+
+    sol = solve(th0)
+    if leads:
+        again = best_lead(train, params_at(sol.x), window, leads)
+        if again.lead != train.lead:
+            train = again
+            cache.clear()
+            sol = solve(sol.x)
+    th = sol.x
+    fitted = params_at(th)
+    rd = data_residual(th)
+    J = jac(th)
+    n = len(th)
+    dof = max(rd.size - n, 1)
+    s2 = float(np.sum(rd ** 2) / dof)
+    kappa = _autocorr_time(rd[:m])
+    info = J.T @ J
+    cov_th = kappa * s2 * np.linalg.pinv(info, rcond=1e-12)
+    sd_th = np.sqrt(np.maximum(np.diag(cov_th), 0.0))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        corr = cov_th / np.outer(sd_th, sd_th)
+    corr = np.nan_to_num(corr)
+    vals = from_theta(th)
+    values: Dict[str, float] = {}
+    unc: Dict[str, float] = {}
+    verdicts: Dict[str, dict] = {}
+    for i, fp in enumerate(fps):
+        v = vals[fp.name]
+        if fp.name == 'friction_static':
+            # value = F_c + excess; the excess is log-fitted
+            ex = math.exp(th[i])
+            var = (ex * sd_th[i]) ** 2
+            if 'friction_coulomb' in names:
+                j = names.index('friction_coulomb')
+                fc = vals['friction_coulomb']
+                var += (fc * sd_th[j]) ** 2 + 2 * fc * ex * cov_th[i, j]
+            sig = math.sqrt(max(var, 0.0))
+            rel = sig / v if v > 0 else math.inf
+        elif fp.log:
+            sig = v * sd_th[i]
+            rel = sd_th[i]
+        else:
+            sig = fp.scale * sd_th[i]
+            rel = sd_th[i]
+        values[fp.name] = float(v)
+        unc[fp.name] = float(sig)
+        strong = [(names[j], corr[i, j]) for j in range(n) if j != i and abs(corr[i, j]) > 0.9]
+        verdicts[fp.name] = verdict(fp, v, sig, rel, strong)
+    if contact_names:
+        fitted, cvals, cunc, cverd = _fit_contact(train, fitted, contact_names)
+        names = names + contact_names
+        values.update(cvals)
+        unc.update(cunc)
+        verdicts.update(cverd)
+        big = np.zeros((len(names), len(names)))
+        big[:n, :n] = corr
+        big[n:, n:] = cverd.pop('_corr')
+        corr = big
+    return FitResult(
+        params=fitted, start=start, names=names, values=values, uncertainty=unc,
+        correlation=corr, verdicts=verdicts,
+        rms_error=float(np.sqrt(np.mean(rd[:m] ** 2))), nominal_rms_error=nominal,
+        kappa=kappa, nfev=count[0], wall_time=time.perf_counter() - t_start,
+        message=str(sol.message), fixed=fixed, train=train, window=window,
+        free_run_rms_error=rms_error(fitted, train, 0.0))
+
+
+def unit_of(name: str) -> str:
+    """SI unit of a fitted parameter."""
+    return _BY_NAME[name].unit
