@@ -438,6 +438,9 @@ def main(argv=None) -> int:
         # the force against the unshaped process target (strategy force in [f_min, f_max] at
         # each arc length, before the reference filter, its limits and the preview shaping)
         'process_error': clean(path_quality['process_error']),
+        # the tracking error (against the published setpoint) over the same samples: the path
+        # proper without the lift-off, as the offline harness (harness.simulate_path) reports it
+        'tracking_error_on_path': clean(path_quality['tracking_error_on_path']),
         'shaping': path_quality['shaping'],
         'path_feasible': path_quality['path_feasible'],
         'feed_override': path_quality['feed_override'],
@@ -460,7 +463,9 @@ def main(argv=None) -> int:
           f'{whole.mean_abs_error:.3f} N)')
     print(f'RMS error             {m.rms_error:.3f} N')
     print(f'max |e|               {m.max_abs_error:.3f} N')
-    pe = path_quality['process_error']
+    pe, te = path_quality['process_error'], path_quality['tracking_error_on_path']
+    print(f'on the path proper    RMS {te["rms"]:.3f} N, max {te["max"]:.3f} N against the '
+          'setpoint (without the lift-off)')
     print(f'process error         RMS {pe["rms"]:.3f} N, max {pe["max"]:.3f} N, mean |e| '
           f'{pe["mean_abs"]:.3f} N (against the unshaped process target; shaping '
           f'{path_quality["shaping"]})')
@@ -530,7 +535,11 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
     import numpy as np
 
     from flap_force_control.bagio import find_topic, open_reader
-    from flap_force_control.metrics import ProcessErrorResult, process_error_from_arc_length
+    from flap_force_control.metrics import (
+        ProcessErrorResult,
+        process_error,
+        process_error_from_arc_length,
+    )
     from flap_force_control.setpoint_runner import build
 
     from .analyze_bag import _Stream
@@ -543,7 +552,8 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
     out = {'shaping': b.config.shaping, 'feed_override': float(values['feed_override']),
            'path_feasible': feas['path_feasible'],
            'feed_override_needed': feas['feed_override_needed'],
-           'process_error': ProcessErrorResult(nan, nan, nan, 0).to_dict()}
+           'process_error': ProcessErrorResult(nan, nan, nan, 0).to_dict(),
+           'tracking_error_on_path': ProcessErrorResult(nan, nan, nan, 0).to_dict()}
     if t_a is None:
         return out
     probe = open_reader(bag)
@@ -552,10 +562,11 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
     finally:
         probe.close()
     fs = _Stream(bag, None, 'header', names['force'], lambda m: (float(m.wrench.force.z),))
-    ss = _Stream(bag, None, 'header', names['force_setpoint'], lambda m: (float(m.arc_length),))
+    ss = _Stream(bag, None, 'header', names['force_setpoint'],
+                 lambda m: (float(m.arc_length), float(m.force)))
     try:
         f = np.array([r for c in fs.chunks() for r in c], dtype=float).reshape(-1, 2)
-        sp = np.array([r for c in ss.chunks() for r in c], dtype=float).reshape(-1, 2)
+        sp = np.array([r for c in ss.chunks() for r in c], dtype=float).reshape(-1, 3)
     finally:
         fs.close()
         ss.close()
@@ -563,9 +574,16 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
         return out
     t0 = f[0, 0]
     tf = (f[:, 0] - t0) * 1e-9
-    keep = (tf >= t_a) & (tf <= t_b)
+    ts = (sp[:, 0] - t0) * 1e-9
+    # the path proper: from the path segment's start while the contact point is short of the
+    # path end (the lift-off after it has no process target)
+    j = np.searchsorted(ts, tf, side='right') - 1
+    s_mm = np.where(j >= 0, sp[np.maximum(j, 0), 1], np.inf)
+    keep = (tf >= t_a) & (tf <= t_b) & (s_mm < ps.path.length / 1e-3 - 1e-6)
     out['process_error'] = process_error_from_arc_length(
-        (sp[:, 0] - t0) * 1e-9, sp[:, 1], tf[keep], f[keep, 1], ps.target_force).to_dict()
+        ts, sp[:, 1], tf[keep], f[keep, 1], ps.target_force).to_dict()
+    # the tracking error over the same samples, to compare with the offline harness
+    out['tracking_error_on_path'] = process_error(sp[j[keep], 2], f[keep, 1]).to_dict()
     return out
 
 
