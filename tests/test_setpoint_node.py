@@ -128,8 +128,8 @@ def _diag_value(rig, key):
 
 
 def test_path_mode_on_sample_blade(rig_factory):
-    # 24.2 s / 40 = 0.6 s; shaping off: the reference filter's limits (checked below)
-    rig = rig_factory(mode='path', feed_override=40.0, at_end='end_force', shaping='off')
+    # 24.2 s / 40 = 0.6 s; shaping filter: the reference filter's limits (checked below)
+    rig = rig_factory(mode='path', feed_override=40.0, at_end='end_force', shaping='filter')
     assert rig.spin_until(lambda: _diag_value(rig, 'path_complete') == 'true', 20.0)
     msgs = list(rig.sp)
     s = np.array([m.arc_length for m in msgs])
@@ -153,7 +153,7 @@ def test_path_mode_on_sample_blade(rig_factory):
     assert all(0.0 <= p <= 1.0 for p in progress)
     # the leading edge asks more than the actuator gives: said on /diagnostics, with the feed
     # override that would make the path feasible (the same core function as the harness)
-    assert vals['shaping'] == 'off' and vals['path_feasible'] == 'false'
+    assert vals['shaping'] == 'filter' and vals['path_feasible'] == 'false'
     assert float(vals['feed_override_needed']) == pytest.approx(
         rig.node.runner.ps.feasibility(40.0)['feed_override_needed'])
     assert float(vals['feed_override_needed']) < 40.0

@@ -45,9 +45,9 @@ def _defaults(**changes):
 
 
 def _runner(**changes):
-    # the reference-filter path (shaping off) unless a test asks otherwise; the preview
+    # the reference-filter path (shaping filter) unless a test asks otherwise; the preview
     # shaping is tested in test_shaping.py
-    b = build(_defaults(**{'shaping': 'off', **changes}))
+    b = build(_defaults(**{'shaping': 'filter', **changes}))
     r = SetpointRunner(b.config, b.profiles, b.path_setpoint)
     r.restart(0.0)
     return r, b
@@ -134,7 +134,7 @@ def test_feed_override_change_keeps_progress_and_force_continuous():
     r, b = _runner(mode='path')
     t1 = np.arange(0.0, 5.0, 1e-3)
     out1 = _run(r, t1)
-    nb = build(_defaults(mode='path', feed_override=3.0, shaping='off'), b)
+    nb = build(_defaults(mode='path', feed_override=3.0, shaping='filter'), b)
     assert nb.path is b.path  # same file: not read again
     r.reconfigure(nb.config, nb.profiles, nb.path_setpoint)
     t2 = 5.0 + np.arange(1, 3000) * 1e-3
@@ -195,7 +195,7 @@ def test_progress_from_positions_online():
     lim = ForceLimits(f_min=10.0, f_max=120.0, rate_max=200.0, accel_max=2000.0)
     sp = PathSetpoint(p, ContactModel(), ForceStrategy(mode='constant_infeed'), lim)
     r = SetpointRunner(GeneratorConfig(mode='path', progress_source='joint_states', lead_time=0.0,
-                                       at_end='hold', shaping='off'), {}, sp)
+                                       at_end='hold', shaping='filter'), {}, sp)
     r.restart(0.0)
     t = np.arange(0, sp.duration, 5e-3)  # a 200 Hz position stream
     s = np.asarray(sp.arc_length_at_time(t))

@@ -96,8 +96,9 @@ __all__ = [
 
 #: Sample period of the preview shaping (whatever the offline trajectory's ``dt``) [s].
 SHAPING_DT = 1e-3
-#: Values of ``PathSetpoint(shaping=...)``: off (reference filter only) or preview.
-SHAPING_MODES = ('off', 'preview')
+#: Values of ``shaping``: ``filter`` (the reference filter chases the target; not ``off``,
+#: which a ROS parameter reads as false) or ``preview``.
+SHAPING_MODES = ('filter', 'preview')
 
 
 def _out(x):
@@ -960,10 +961,10 @@ class PathSetpoint:
         Length of a centred moving average of the limited target along the path [m],
         0 = off. About the contact-patch length (2a, 2-4 mm) mimics the averaging of
         the real contact and removes the spline's ringing at curvature jumps.
-    shaping : {'off', 'preview'}
+    shaping : {'filter', 'preview'}
         Offline trajectory (:meth:`evaluate`): ``preview`` = the target shaped with preview
         for the actuator (:meth:`shaped`, :func:`shape_preview`) at the file's feed, without
-        the reference filter and the ``preview`` lead; ``off`` = the reference filter chases
+        the reference filter and the ``preview`` lead; ``filter`` = the reference filter chases
         the previewed target. (The online generator chooses by its own
         ``GeneratorConfig.shaping`` and takes the shaped trajectory from :meth:`shaped_at`.)
     shaping_margin : float
@@ -984,7 +985,7 @@ class PathSetpoint:
                  strategy: ForceStrategy | None = None, limits: ForceLimits | None = None,
                  *, feed: float | None = None, start_time: float = 0.0, preview: float = 0.0,
                  dt: float = 1e-3, min_concave_ratio: float = 1.25, smooth_length: float = 0.0,
-                 shaping: str = 'off', shaping_margin: float = 0.2,
+                 shaping: str = 'filter', shaping_margin: float = 0.2,
                  shaping_tolerance: float = 2.0, shaping_horizon: float = 0.0,
                  actuator: ActuatorLimits | None = None):
         if not isinstance(path, PolishPath):

@@ -125,7 +125,7 @@ class GeneratorConfig(ConfigMixin):
         Path setpoint: ``preview`` publishes the target shaped for the actuator
         (:meth:`~flap_force_control.setpoint.PathSetpoint.shaped_at`: its rates and
         acceleration times ``shaping_margin``, anticipating up to ``shaping_horizon``);
-        ``off`` publishes the reference filter chasing the target previewed by
+        ``filter`` publishes the reference filter chasing the target previewed by
         ``lead_time``. Default preview, on the evidence in docs/controllers.md ("Along the
         blade path").
 
@@ -642,7 +642,7 @@ def _table():
         _on(G, 'shaping', 'Setpoint shaping along the path: preview = the target made feasible '
             'for the actuator (its largest force rates and acceleration, from the plant model) '
             'looking ahead by the time the actuator needs, published without the reference '
-            'filter and lead_time; off = the reference filter chases the previewed target.',
+            'filter and lead_time; filter = the reference filter chases the previewed target.',
             choices=SHAPING_MODES),
         _on(PS, 'shaping_margin', "Share of the actuator's force rates and acceleration the "
             'preview shaping uses (the rest is left to the controller).', '-', 0.01, 1.0),

@@ -27,8 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='control laws (default %(default)s; pid = the tuned PID, the node default)')
     p.add_argument('--feeds', nargs='+', type=float, default=[1.0, 2.0],
                    help='feed overrides (default %(default)s)')
-    p.add_argument('--shaping', nargs='+', default=['off', 'preview'],
-                   choices=('off', 'preview'), help='setpoint shaping (default %(default)s)')
+    p.add_argument('--shaping', nargs='+', default=['filter', 'preview'],
+                   choices=('filter', 'preview'), help='setpoint shaping (default %(default)s)')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
                    help='setpoint-generator parameter, e.g. shaping_margin=0.5 (repeatable)')
     p.add_argument('--seed', type=int, default=0, help='sensor-noise seed (default %(default)s)')
