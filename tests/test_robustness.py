@@ -290,3 +290,19 @@ def test_cli_refuses_unknown_sets(capsys):
     assert 'unknown robustness set bogus' in capsys.readouterr().err
     with pytest.raises(SystemExit):
         rp.main(['--quick', '--robustness', '4', '--bootstrap', '5'])
+
+
+def test_summary_adds_the_feasible_plants_apart():
+    low = BASE.replace(p_supply=4.5e5)  # ceiling about 105 N: cannot follow the 130 N peak
+    s = rb.PlantSet('x', (BASE, low, BASE, low, BASE))
+    mae = {'afsmc': np.array([0.1, 5.0, 0.2, 4.0, 0.3]),
+           'adrc': np.array([0.2, 3.0, 0.1, 3.0, 0.4])}
+    t = rb.summarise_set(s, mae, SINE, resamples=200)
+    assert t['infeasible'] == 2 and t['paired']['adrc']['beats'] == pytest.approx(0.4)
+    f = t['feasible']
+    assert f['plants'] == 3
+    assert f['paired']['adrc']['beats'] == pytest.approx(2 / 3)
+    assert f['rows']['afsmc']['median'] == pytest.approx(0.2)
+    assert 'feasible' not in rb.summarise_set(rb.PlantSet('y', (BASE,) * 3),
+                                              {k: v[:3] for k, v in mae.items()}, SINE,
+                                              resamples=200)

@@ -535,7 +535,9 @@ def summarise_set(pset: PlantSet, mae: Mapping[str, np.ndarray], experiment: Exp
     -------
     dict
         ``{"set", "plants", "seed", "experiment", "ranges", "infeasible", "rows": {row:
-        {"median", "mean", "p95", "p95_ci", "diverged"}}, "paired": paired_comparison(...)}``.
+        {"median", "mean", "p95", "p95_ci", "diverged"}}, "paired": paired_comparison(...)}``
+        and, when some but not all plants fail :func:`force_ceiling_ok`, ``"feasible":
+        {"plants", "rows", "paired"}``: the same figures over the plants that pass it.
     """
     n = pset.n
     index = np.random.default_rng([seed, 7]).integers(0, n, size=(int(resamples), n))
@@ -546,12 +548,26 @@ def summarise_set(pset: PlantSet, mae: Mapping[str, np.ndarray], experiment: Exp
         rows[row] = {'median': float(np.median(e)), 'mean': float(np.mean(e)), 'p95': p,
                      'p95_ci': [lo, hi], 'diverged': int(np.sum(~np.isfinite(e)))}
     ok = force_ceiling_ok(pset, experiment)
-    return {
+    out = {
         'set': pset.name, 'plants': n, 'seed': pset.seed, 'experiment': experiment.name,
         'ranges': pset.ranges(), 'infeasible': int(np.sum(~ok)),
         'rows': rows,
         'paired': paired_comparison(mae, reference_row, confidence=confidence, index=index),
     }
+    if 0 < np.sum(ok) < n:  # the same statistics on the plants that can follow the reference
+        sub = {row: np.asarray(e, dtype=float)[ok] for row, e in mae.items()}
+        m = int(np.sum(ok))
+        idx = np.random.default_rng([seed, 8]).integers(0, m, size=(int(resamples), m))
+        frows = {}
+        for row, e in sub.items():
+            p, lo, hi = bootstrap_ci(e, _p95, confidence=confidence, index=idx)
+            frows[row] = {'median': float(np.median(e)), 'mean': float(np.mean(e)), 'p95': p,
+                          'p95_ci': [lo, hi]}
+        out['feasible'] = {
+            'plants': m, 'rows': frows,
+            'paired': paired_comparison(sub, reference_row, confidence=confidence, index=idx),
+        }
+    return out
 
 
 def study(

@@ -496,6 +496,13 @@ def _robustness_report(rob: dict) -> str:
                    if math.isfinite(md) else '[-]')
             lines.append(left + f" {100 * p['beats']:11.1f} % {_ci(p['beats_ci']):>14s} "
                          f'{mds:>22s} {mci:>16s}')
+        f = t.get('feasible')
+        if f is not None:
+            lines.append(f"  on the {f['plants']} plants whose ceiling clears the reference: "
+                         f"AFSMC p95 {f['rows']['afsmc']['p95']:.3f} N "
+                         f"{_ci(f['rows']['afsmc']['p95_ci'])}; AFSMC better than "
+                         + ', '.join(f"{r} {100 * v['beats']:.1f} % {_ci(v['beats_ci'])}"
+                                     for r, v in f['paired'].items()))
     return '\n'.join(lines)
 
 
