@@ -195,23 +195,25 @@ def test_read_gains_refuses_a_value_out_of_the_node_range(tmp_path):
 # --------------------------------------------------------------------------- tuning
 @pytest.fixture(scope='module')
 def hidden_afsmc():
-    """AFSMC tuned on a hidden plant: 4 plants, 12 evaluations of the full-length experiments.
+    """AFSMC tuned on a hidden plant: 3 plants, 10 evaluations of the full-length experiments.
 
-    The plant of draw seed 2 is one where the best step + sine trial rings along the path (seen:
-    0.6705 N cost, 2.92 N mean |e| along the path against the defaults' 0.14 N), so the path check
-    has work to do.
+    The plant of draw seed 5 at 35 % spread (dead volume, valve and friction well off the
+    defaults), where the defaults are clearly not the best: measured cost 1.333 -> 0.927 N, along
+    the path 0.229 -> 0.150 N (noise seed 1), 33 s. (On a 20 % plant, draw seed 2, with AFSMC's
+    sigma-modification off, before it became the default, the best step + sine trial rang along the
+    path, 2.92 against the defaults' 0.14 N, and the path check took the third candidate.)
     """
-    plant = _hidden(seed=2)
-    res = tn.tune('afsmc', plant, config=tn.TuneConfig(samples=4, maxfev=12, seed=0))
+    plant = _hidden(seed=5, spread=0.35)
+    res = tn.tune('afsmc', plant, config=tn.TuneConfig(samples=3, maxfev=10, seed=0))
     return plant, res
 
 
 def test_tuned_gains_cost_no_more_than_the_defaults_on_the_hidden_plant(hidden_afsmc):
     plant, res = hidden_afsmc
-    assert res.evaluations == 12 and len(res.history) == 12
+    assert res.evaluations == 10 and len(res.history) == 10
     assert res.cost_after <= res.cost_before
     # the cost is what it says: re-evaluating the result on the same set gives the same figure
-    plants, _ = tn.draw_plants(plant, tn.default_uncertainties(), 4, seed=0)
+    plants, _ = tn.draw_plants(plant, tn.default_uncertainties(), 3, seed=0)
     again = tn.evaluate('afsmc', res.after, plants, seed=0, nominal=res.nominal,
                         deadband=res.deadband)
     np.testing.assert_allclose(np.mean(again['total']), res.cost_after, rtol=1e-9)
@@ -241,17 +243,15 @@ def test_tuned_gains_track_the_sample_path_at_least_as_well_on_the_hidden_plant(
     """Issue 14, item 5, checked offline along the sample blade path (no approach phase).
 
     With another sensor-noise seed (1) than the tuning and its path check (0), so this is not
-    the check itself. Measured on the hidden plant of draw seed 2: defaults 0.1432 N, tuned
-    0.1365 N (noise seed 0). Bound: no worse than the defaults plus 2 % (one noise seed's
-    spread between the two runs).
+    the check itself. Measured: defaults 0.229 N, tuned 0.150 N. Bound: no worse than the
+    defaults plus 2 % (the spread of one noise seed against another was below 1 %).
     """
     plant, res = hidden_afsmc
-    ref = tn.path_reference()
-    assert ref['t'][-1] > 20.0 and np.all(ref['r'] >= 0.0)
-    default = tn.path_tracking('afsmc', tn.default_gains('afsmc'), plant, ref, seed=1)
-    tuned = tn.path_tracking('afsmc', res.after, plant, ref, nominal=res.nominal,
+    default = tn.path_tracking('afsmc', tn.default_gains('afsmc'), plant, seed=1)
+    tuned = tn.path_tracking('afsmc', res.after, plant, nominal=res.nominal,
                              deadband=res.deadband, seed=1)
-    assert math.isfinite(tuned['mean_abs_error'])
+    assert default['result'].t[-1] > 20.0  # the whole sample path ran
+    assert math.isfinite(tuned['mean_abs_error']) and tuned['safe_state_events'] == 0
     assert tuned['mean_abs_error'] <= 1.02 * default['mean_abs_error'], (tuned, default)
 
 

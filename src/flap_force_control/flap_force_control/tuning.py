@@ -25,9 +25,10 @@ parameters, it tunes the main gains of one law:
   ``tune_adrc``; four gains: ``maxfev`` 70, simplex +0.3 decade, as ``tune_afsmc``). Each trial is
   clipped to the controller node's parameter ranges.
 * **Path check** (``path_check``, on by default): the step and sine last 3 and 4 s; a gain set that
-  wins there can still drift or ring over a longer run with fast force changes (seen: AFSMC with a
-  high ``r2`` and a small ``dead_zone``, 0.67 instead of 0.69 N on step + sine, 2.9 instead of
-  0.14 N along the sample blade path, ringing after the leading edge). So the best candidates, by
+  wins there can still drift or ring over a longer run with fast force changes (seen with AFSMC's
+  sigma-modification off, as it was before it became the default: a high ``r2`` and a small
+  ``dead_zone`` gave 0.67 instead of 0.69 N on step + sine and 2.9 instead of 0.14 N along the
+  sample blade path, ringing after the leading edge). So the best candidates, by
   cost, run along a CNC path (the sample blade section by default) on the given plant, and the
   first that tracks it at least as well as the shipped defaults is kept; if none does (or no trial
   beats the defaults), the defaults are the result.
@@ -46,8 +47,8 @@ AFSMC ``r1, r2, k, dead_zone``; ADRC ``wc, wo, b0_scale``; SMC sgn ``c1, k, tau`
 :func:`write_gains` writes the result as a controller ``--params-file`` (``/**: ros__parameters:``,
 names, units and ranges from :mod:`flap_force_control.controller_specs`); :func:`read_gains` reads
 one back into the law's configuration. :func:`path_tracking` runs a law offline along a CNC path
-(the sample blade section by default), as the setpoint generator's path mode gives it, for the
-check that tuned gains track the path.
+(the sample blade section by default) as the cell demo does (:func:`~flap_force_control.harness.
+simulate_path`), for the check that tuned gains track the path.
 """
 from __future__ import annotations
 
@@ -55,7 +56,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -72,8 +73,6 @@ from .controllers import (
     PIDConfig,
     RateFilterConfig,
     SMCConfig,
-    make_controller,
-    make_rate_filter,
 )
 from .harness import SINE, STEP, Experiment, nominal_model, run_controller
 
@@ -97,7 +96,6 @@ __all__ = [
     'render_gains',
     'write_gains',
     'read_gains',
-    'path_reference',
     'path_tracking',
 ]
 
@@ -722,14 +720,14 @@ def tune(law: str, plant: PlantParams, uncertainties: Sequence[Uncertainty] | No
     chosen = (cands[0], nominal, deadband) if cands else fallback
     path_info = None
     if cfg.path_check and not cfg.quick and cands:
-        ref = path_reference(cfg.path_file)
-        p0 = path_tracking(law, base, plant, ref, seed=cfg.seed)['mean_abs_error']
+        p0 = path_tracking(law, base, plant, path_file=cfg.path_file,
+                           seed=cfg.seed)['mean_abs_error']
         say(f'tune {law}: path check on the plant, defaults: mean|e| {p0:.4f} N along the path')
         path_info = {'defaults': p0, 'checked': [], 'kept': None}
         chosen = fallback
         for c in cands[:cfg.path_candidates]:
-            pe = path_tracking(law, c[1], plant, ref, nominal=nominal, deadband=deadband,
-                               seed=cfg.seed)['mean_abs_error']
+            pe = path_tracking(law, c[1], plant, path_file=cfg.path_file, nominal=nominal,
+                               deadband=deadband, seed=cfg.seed)['mean_abs_error']
             ok = pe <= p0
             path_info['checked'].append({'gains': {k: float(getattr(c[1], k)) for k in names},
                                          'cost': c[0], 'path_mean_abs_error': pe, 'kept': ok})
@@ -838,87 +836,35 @@ def read_gains(path) -> dict:
 
 
 # --------------------------------------------------------------------------- path check
-def path_reference(path_file: str = '', dt: float = 1e-3,
-                   values: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
-    """Run the setpoint generator's path mode offline: one pass along a CNC path at ``dt`` [s].
+def path_tracking(law: str, gains, plant: PlantParams, *, path_file: str = '',
+                  nominal: NominalModel | None = None, deadband: DeadbandConfig | None = None,
+                  seed: int = 0) -> dict:
+    """Run ``law`` offline along a CNC path on one plant, as the cell demo does.
+
+    :func:`flap_force_control.harness.simulate_path` (the setpoint generator's core at 200 Hz in
+    path mode, held by the controller between messages, the contact curvature following the
+    setpoint as in ``plant_sim``; the run starts touching at the path's first force, so the live
+    loop's soft-touch approach is not part of it), with the node's default rate filter.
 
     Parameters
     ----------
     path_file : str
         Path CSV; ``''`` the sample blade section.
-    dt : float
-        Sample period [s].
-    values : mapping, optional
-        Further setpoint-generator parameters (the node's names and units); default the node's
-        defaults with ``mode = path`` and no start delay.
+    seed : int
+        Sensor-noise seed.
 
     Returns
     -------
     dict
-        ``t`` [s], ``r`` [N], ``dr`` [N/s], ``ddr`` [N/s^2], ``radius`` signed curvature radius at
-        the contact [m] (inf flat), until the pass is complete.
+        ``mean_abs_error``, ``rms_error``, ``max_abs_error`` of the sensor force against the
+        setpoint along the path [N], ``safe_state_events`` and ``result`` (the
+        :class:`~flap_force_control.harness.PathRunResult`).
     """
-    from .setpoint_runner import SPECS, SetpointRunner, build
-    v = {s.name: s.default for s in SPECS}
-    v.update(mode='path', path_file=path_file, start_delay=0.0)
-    v.update(values or {})
-    b = build(v)
-    runner = SetpointRunner(b.config, b.profiles, b.path_setpoint)
-    runner.restart(0.0)
-    rows = []
-    t = 0.0
-    limit = 10.0 * 3600.0
-    while not runner.path_complete and t < limit:
-        s, _ = runner.step(t)
-        rows.append((t, s.force, s.force_rate, s.force_accel, s.curvature_radius_mm * 1e-3))
-        t = len(rows) * dt
-    a = np.array(rows, dtype=float)
-    return {'t': a[:, 0], 'r': a[:, 1], 'dr': a[:, 2], 'ddr': a[:, 3], 'radius': a[:, 4]}
-
-
-def path_tracking(law: str, gains, plant: PlantParams, reference: Mapping[str, np.ndarray],
-                  *, nominal: NominalModel | None = None, deadband: DeadbandConfig | None = None,
-                  seed: int = 0, dt_sim: float = 5e-5) -> dict:
-    """Run ``law`` offline along a path reference (:func:`path_reference`) on one plant.
-
-    The loop of :func:`flap_force_control.harness.simulate` (sensor sample, rate filter, law,
-    zero-order hold at the reference's period), with the plant's contact curvature following
-    the reference's ``radius`` as ``plant_sim`` follows the setpoint's; the run starts in contact
-    at the path's first force (no approach: the live loop's soft touch is not modelled).
-
-    Returns
-    -------
-    dict
-        ``mean_abs_error``, ``rms_error``, ``max_abs_error`` of the sensor force along the path
-        [N], and the arrays ``measured`` [N], ``command`` [V].
-    """
-    from flap_force_sim.plant import PneumaticPlant
-    t = np.asarray(reference['t'], dtype=float)
-    r, dr, ddr = (np.asarray(reference[k], dtype=float) for k in ('r', 'dr', 'ddr'))
-    radius = np.asarray(reference['radius'], dtype=float)
-    dt = float(t[1] - t[0])
-    p = PneumaticPlant(plant, seed=seed, dt_sim=dt_sim)
-    p.set_curvature_radius(float(radius[0]))
-    p.reset(force=float(r[0]))
-    ctrl = make_controller(law, gains, nominal or nominal_model(), deadband=deadband)
-    ctrl.reset()
-    filt = make_rate_filter(RateFilterConfig())
-    y = np.empty(len(t))
-    u = np.empty(len(t))
-    last_radius = float(radius[0])
-    for k in range(len(t)):
-        if radius[k] != last_radius:
-            try:
-                p.set_curvature_radius(float(radius[k]))
-            except ValueError:
-                pass  # a radius the contact model refuses: keep the previous one
-            last_radius = float(radius[k])
-        yk = float(p.measure().force[0])
-        out = ctrl.update(yk, filt.update(yk, dt), float(r[k]), float(dr[k]), float(ddr[k]), dt)
-        y[k] = yk
-        u[k] = out.command
-        p.step(out.command, dt)
-    e = y - r
-    return {'mean_abs_error': float(np.mean(np.abs(e))),
-            'rms_error': float(np.sqrt(np.mean(e * e))),
-            'max_abs_error': float(np.max(np.abs(e))), 'measured': y, 'command': u}
+    from .harness import simulate_path
+    res = simulate_path(law, gains, plant, setpoint_values={'path_file': path_file} if path_file
+                        else None, seed=seed, nominal=nominal, deadband=deadband,
+                        rate_filter=RateFilterConfig())
+    m = res.metrics()
+    return {'mean_abs_error': float(m.mean_abs_error), 'rms_error': float(m.rms_error),
+            'max_abs_error': float(m.max_abs_error),
+            'safe_state_events': int(res.safe_state_events), 'result': res}
