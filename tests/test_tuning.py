@@ -120,12 +120,18 @@ def test_report_uncertainties_become_relative_spreads(tmp_path):
         'E_bundle': {'value': 2.862e7, 'uncertainty': 2.862e6, 'unit': 'Pa'},
         'supply_pressure': {'value': 7e5, 'uncertainty': 5.98675e4, 'unit': 'Pa'},
         'leak_coefficient': {'value': 1e-10, 'uncertainty': None, 'unit': 'kg/(s Pa)'},
-        'sensor_bias': {'value': 0.0, 'uncertainty': 0.0, 'unit': 'N'},
+        'sensor_bias': {'value': 0.0, 'uncertainty': 0.05, 'unit': 'N'},
+        'friction_coulomb': {'value': 2.0, 'uncertainty': 0.6, 'unit': 'N'},
+        'viscous': {'value': 30.0, 'uncertainty': 0.0, 'unit': 'N s/m'},
     }}
     path = tmp_path / 'report.json'
     path.write_text(json.dumps(report), encoding='utf-8')
     uncs = {u.name: u for u in tn.load_uncertainties(path, plant)}
-    assert set(uncs) == {'valve_area_max', 'E_bundle', 'supply_pressure', 'leak_coefficient'}
+    # sensor_bias does not change tracking, viscous is certain: left out
+    assert set(uncs) == {'valve_area_max', 'E_bundle', 'supply_pressure', 'leak_coefficient',
+                         'friction_coulomb'}
+    assert uncs['friction_coulomb'].fields == ('friction_coulomb', 'friction_static')
+    np.testing.assert_allclose(uncs['friction_coulomb'].relative_sd, 0.3)
     np.testing.assert_allclose(uncs['valve_area_max'].relative_sd, 0.1)
     assert uncs['E_bundle'].fields == ('contact.E_bundle',)
     assert uncs['supply_pressure'].fields == ('p_supply',)

@@ -255,7 +255,10 @@ def load_uncertainties(path, plant: PlantParams) -> list[Uncertainty]:
     ``contact.<field>``) or a ``plant_sim`` parameter name in SI units (``supply_pressure``). The
     relative standard deviation is ``uncertainty / |value of the plant|`` (the plant file is the
     centre), capped at :data:`MAX_RELATIVE_SD`; an infinite or missing uncertainty (not identified)
-    is taken as that cap; zero means "not uncertain" and the entry is left out.
+    is taken as that cap; zero means "not uncertain" and the entry is left out, as is
+    ``sensor_bias`` (a constant offset of the reading does not change the tracking of it).
+    ``friction_static`` moves with ``friction_coulomb`` unless the report has it too (as
+    ``identify_plant`` fits it).
 
     Raises
     ------
@@ -292,8 +295,8 @@ def load_uncertainties(path, plant: PlantParams) -> list[Uncertainty]:
                 or unc < 0:
             raise ValueError(f'{path}: parameters.{name}.uncertainty must be a number >= 0, '
                              f'got {unc!r}')
-        if unc == 0:
-            continue
+        if unc == 0 or fld == 'sensor_bias':
+            continue  # not uncertain; a constant offset of the reading does not change tracking
         centre = _value_of(plant, fld)
         if fld in ('u_deadband_low', 'u_deadband_high'):
             centre = abs(centre - plant.u_neutral)  # the edge's distance from neutral moves
@@ -301,6 +304,12 @@ def load_uncertainties(path, plant: PlantParams) -> list[Uncertainty]:
             centre = centre - plant.p_atm  # the gauge part moves
         rel = unc / abs(centre) if centre != 0 else math.inf
         out.append(Uncertainty(str(name), (fld,), float(min(rel, MAX_RELATIVE_SD))))
+    # identify_plant scales friction_static with friction_coulomb when it fits only the latter:
+    # move them together (a friction_coulomb drawn above friction_static is not a plant)
+    fields = {f for u in out for f in u.fields}
+    if 'friction_coulomb' in fields and 'friction_static' not in fields:
+        out = [dataclasses.replace(u, fields=('friction_coulomb', 'friction_static'))
+               if u.fields == ('friction_coulomb',) else u for u in out]
     return out
 
 
