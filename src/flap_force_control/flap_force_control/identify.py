@@ -77,9 +77,17 @@ CONTACT_FORCE = 2.0
 #: Prior strength: a change of one theta unit costs this RMS force change on every sample [N].
 PRIOR_RMS = 2e-3
 #: Replay window of the fit and of the reported errors [s] (:func:`simulate`).
-WINDOW = 0.0
+WINDOW = 0.5
+#: A gap between force samples or commands longer than this many control periods breaks the
+#: replay (:func:`prepare`) [-].
+GAP = 5.0
+#: Samples this long after a gap are not used [s] (the replay restarts there).
+GAP_SETTLE = 0.02
 #: Zero-order-hold timings tried [control periods] (:func:`prepare`'s ``lead``).
 LEADS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
+#: Residual size beyond which the fit's soft-L1 loss grows linearly [N] (a stall of the
+#: recorded loop that the gap detection misses does not dominate the fit).
+ROBUST_SCALE = 1.0
 #: Forward-difference step in theta coordinates [-].
 JAC_STEP = 1e-3
 
@@ -243,6 +251,15 @@ class Prepared:
         Zero-order-hold timing used [control periods] (:func:`prepare`).
     options : dict
         The other keyword arguments :func:`prepare` was called with.
+    velocity : ndarray or None
+        Measured slide velocity at ``ts`` [m/s].
+    breaks : ndarray of int
+        Grid periods where a timing gap ends (a replay window starts there).
+    valid : ndarray of bool
+        Samples the residuals and errors use: not within a timing gap of force or command
+        (longer than :data:`GAP` control periods: the valve side or the loop stalled, the
+        recorded clock no longer tells what the plant integrated) nor :data:`GAP_SETTLE` s
+        after one.
     """
 
     rec: Recording
@@ -260,6 +277,13 @@ class Prepared:
     v0: float
     lead: float = 0.5
     options: dict = field(default_factory=dict)
+    velocity: Optional[np.ndarray] = None
+    breaks: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    valid: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        if self.valid is None:
+            self.valid = np.ones(self.ts.size, dtype=bool)
 
     @property
     def duration(self) -> float:
@@ -321,7 +345,7 @@ def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = N
     force = np.interp(a + ts, rec.force_t, rec.force)
     n0 = max(1, int(np.searchsorted(rec.force_t, a + 0.005)))
     f0 = float(np.median(rec.force[max(0, n0 - 5):n0 + 1]))
-    pressure = position = contact = None
+    pressure = position = contact = velocity = None
     p0 = x0 = v0 = math.nan
     if rec.has_pressure:
         pressure = np.interp(a + ts, rec.pressure_t, rec.pressure)
@@ -330,10 +354,25 @@ def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = N
         position = np.interp(a + ts, rec.position_t, rec.position)
         x0 = float(np.interp(a, rec.position_t, rec.position))
         v0 = float(np.interp(a, rec.position_t, np.nan_to_num(rec.velocity)))
+        velocity = np.interp(a + ts, rec.position_t, np.nan_to_num(rec.velocity))
         contact = force > CONTACT_FORCE
+    # timing gaps: periods the recorded clock cannot be replayed through
+    valid = np.ones(ts.size, dtype=bool)
+    breaks = []
+    for st in (rec.force_t, ct):
+        g = np.diff(st)
+        for i in np.flatnonzero(g > GAP * dt):
+            g0, g1 = st[i] - a, st[i + 1] - a
+            if g1 <= 0 or g0 >= K * dt:
+                continue
+            valid &= ~((ts > g0) & (ts <= g1 + GAP_SETTLE))
+            k = int(math.ceil(g1 / dt))
+            if 0 < k < K:
+                breaks.append(k)
     return Prepared(rec, a, dt, u, ts, force, pressure, position, contact, f0, p0, x0, v0,
                     lead, dict(sensor_rate=sensor_rate, start=start, end=end,
-                               command_timeout=command_timeout, u_safe=u_safe))
+                               command_timeout=command_timeout, u_safe=u_safe), velocity,
+                    np.array(sorted(set(breaks)), dtype=int), valid)
 
 
 def check_recording(d: Prepared) -> None:
@@ -479,11 +518,10 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
     if j < 0:
         F0, P0, x0, v0 = d.f0, d.p0, d.x0, d.v0
     else:
-        lo, hi = max(0, j - 2), j + 3
-        F0 = float(np.median(d.force[lo:hi]))
-        P0 = float(np.median(d.pressure[lo:hi])) if d.pressure is not None else math.nan
+        F0 = float(d.force[j])
+        P0 = float(d.pressure[j]) if d.pressure is not None else math.nan
         x0 = float(d.position[j]) if d.position is not None else math.nan
-        v0 = math.nan
+        v0 = float(d.velocity[j]) if d.velocity is not None else math.nan
     F0 -= params.sensor_bias
     done = False
     if F0 > 0.5:
@@ -498,9 +536,15 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
             gap = min(max(params.surface_position - x0, 0.0), params.surface_position)
         plant.reset(gap=gap, t0=t0)
     X = plant.state
-    if done or j >= 0:  # mid-run: the spool (3 ms) is where the held command puts it
+    if done or j >= 0:  # mid-run: the spool lags the commands held before (first order)
         k = min(max(int(round(t0 / d.dt)), 0), d.u.size - 1)
-        X[0, 0] = float(valve_area_command(d.u[k], params))
+        n = min(k, int(10.0 * params.valve_tau / d.dt) + 1)
+        S = np.asarray(valve_area_command(d.u[k - n:k + 1], params), dtype=float)
+        a = math.exp(-d.dt / params.valve_tau)
+        Sv = float(S[0])
+        for x in S[1:-1]:
+            Sv = a * Sv + (1.0 - a) * float(x)
+        X[0, 0] = Sv
     if math.isfinite(P0):
         X[0, 1] = min(max(P0, params.p_atm), params.p_supply)
         if done and params.bristle_stiffness > 0:
@@ -544,11 +588,12 @@ def simulate(params: PlantParams, d: Prepared, window: float = 0.0):
     plant = PneumaticPlant(p, seed=0, dt_sim=DT_SIM, backend='numba')
     K = d.u.size
     step = K if window <= 0 else max(1, int(round(window / d.dt)))
+    starts = sorted(set(range(0, K, step)) | set(int(b) for b in d.breaks if 0 < b < K))
     Fs, Ps = [], []
-    for k0 in range(0, K, step):
-        k1 = min(K, k0 + step)
+    for i, k0 in enumerate(starts):
+        k1 = starts[i + 1] if i + 1 < len(starts) else K
         t0 = k0 * d.dt
-        j = -1 if k0 == 0 else int(np.searchsorted(d.ts, t0 - 1e-9)) - 1
+        j = -1 if k0 == 0 else min(int(np.searchsorted(d.ts, t0 - 1e-9)), d.ts.size - 1)
         _state_at(plant, params, d, j, t0)
         out = plant.run_profile(d.u[k0:k1], d.dt)
         Fs.append(out.force[:, 0])
@@ -571,7 +616,8 @@ def rms_error(params: PlantParams, d: Prepared, window: float = 0.0) -> float:
         F, _ = simulate(params, d, window)
     except FloatingPointError:
         return math.inf
-    return float(np.sqrt(np.mean((F - d.force) ** 2)))
+    v = d.valid
+    return float(np.sqrt(np.mean((F[v] - d.force[v]) ** 2)))
 
 
 # ------------------------------------------------------------------------------ the fit
@@ -868,7 +914,7 @@ def identify(train: Prepared, start: PlantParams | None = None,
         return _apply(start, from_theta(th))
 
     th0 = to_theta(start)
-    m = train.ts.size
+    m = int(np.sum(train.valid))
     lam = math.sqrt(m) * PRIOR_RMS
     Sq = start.piston_area
     cache: Dict[bytes, np.ndarray] = {}
@@ -881,9 +927,10 @@ def identify(train: Prepared, start: PlantParams | None = None,
         p = params_at(th)
         try:
             F, P = simulate(p, train, window)
-            parts = [F - train.force]
+            v = train.valid
+            parts = [F[v] - train.force[v]]
             if train.pressure is not None:
-                parts.append(Sq * (P - train.pressure))
+                parts.append(Sq * (P[v] - train.pressure[v]))
             r = np.concatenate(parts)
             if not np.all(np.isfinite(r)):
                 raise FloatingPointError('non-finite model output')
@@ -920,6 +967,7 @@ def identify(train: Prepared, start: PlantParams | None = None,
     def solve(x0):
         return least_squares(residual, np.clip(x0, lo, hi), jac=jac, bounds=(lo, hi),
                              method='trf', tr_solver='lsmr', x_scale=1.0, max_nfev=max_nfev,
+                             loss='soft_l1', f_scale=ROBUST_SCALE,
                              xtol=1e-8,
                              ftol=1e-8, gtol=1e-8)
 
@@ -972,13 +1020,14 @@ def identify(train: Prepared, start: PlantParams | None = None,
         verdicts[fp.name] = verdict(fp, v, sig, rel, strong)
     if contact_names:
         fitted, cvals, cunc, cverd = _fit_contact(train, fitted, contact_names)
+        ccorr = cverd.pop('_corr')
         names = names + contact_names
         values.update(cvals)
         unc.update(cunc)
         verdicts.update(cverd)
         big = np.zeros((len(names), len(names)))
         big[:n, :n] = corr
-        big[n:, n:] = cverd.pop('_corr')
+        big[n:, n:] = ccorr
         corr = big
     return FitResult(
         params=fitted, start=start, names=names, values=values, uncertainty=unc,
