@@ -25,6 +25,17 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
     # about 0.5 N); a process stalled by other load for a second costs a few N; a broken loop
     # gives tens of N.
     assert summary['mean_abs_error'] < 5.0, summary
+    # apart from the tracking error: the process error against the unshaped process target over
+    # the path proper (the setpoint lags the leading edge's jumps: several N RMS, more than the
+    # tracking error over the same samples), and the path's feasibility as the generator said it
+    pe, te = summary['process_error'], summary['tracking_error_on_path']
+    assert set(pe) == {'rms', 'max', 'mean_abs', 'samples'} and pe['samples'] > 1000, summary
+    assert pe['samples'] == te['samples'] and pe['rms'] > te['rms'], summary
+    assert summary['shaping'] == 'preview' and summary['path_feasible'] is False, summary
+    assert 0.0 < summary['feed_override_needed'] < 4.0, summary
+    assert summary['generator_feed_override_needed'] == pytest.approx(
+        summary['feed_override_needed'], rel=1e-4), summary
+    assert 'process error' in proc.stdout
     for name in ('reference_force.png', 'error.png', 'valve_command.png', 'report.html'):
         assert (out / name).stat().st_size > 1000, name
     assert (out / 'bag' / 'metadata.yaml').is_file()
@@ -37,10 +48,11 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
 def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     """The hardware-in-the-loop chain along the sample path: controller, daq_bridge, virtual_io.
 
-    Stated bound: along the path at 1x feed the loop through Modbus TCP gave 0.51 N mean |e| with
-    about 300 samples/s carried (the module's 1 ms latency), and 7.5 N with about 200 samples/s in
-    a fresh-clone run (2026-12-15): the chain's tracking varies a lot from run to run here (README,
-    known limits). 15 N catches a broken chain (no force or no control: tens of N).
+    Stated bound: along the path at 1x feed the loop through Modbus TCP gave 0.36 N mean |e| with
+    about 410 samples/s carried (the module's 1 ms latency; 2026-12-15, machine load 5-6). Before
+    the AFSMC sigma-modification and the bridge's resync on a late answer it varied from 0.51 to
+    7.5 N; 2 N leaves room for a loaded CI machine and catches that drift coming back (a broken
+    chain gives tens of N). Runs with I/O stalls (each named by the bridge) get the looser 15 N.
     """
     out = tmp_path / 'demo_io'
     exe = ros_helpers.executable('flap_force_control', 'cell_demo')
@@ -52,7 +64,19 @@ def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['completed'] is True
     assert summary['samples'] > 1000
-    assert summary['mean_abs_error'] < 15.0, summary
+    bridge_log = (out / 'daq_bridge.log').read_text()
+    stalls = bridge_log.count('timeout: no response within')
+    if summary['safe_state_events'] == 0:
+        assert summary['mean_abs_error'] < 2.0, summary
+    else:
+        # A starved machine (load 9 on 2 cores seen) stalls virtual_io beyond io_timeout: the
+        # bridge names each stall, the controller goes safe and resumes. Then the tracking is
+        # not the chain's; the run must still complete, every safe stretch must have a named
+        # I/O stall behind it, and the loop must come back each time.
+        assert stalls >= 1, (summary, bridge_log[-2000:])
+        assert summary['mean_abs_error'] < 15.0, summary
+        print(f'{summary["safe_state_events"]} safe-state events from {stalls} named I/O '
+              f'stalls; mean |e| {summary["mean_abs_error"]:.2f} N')
     for log in out.glob('*.log'):
         text = log.read_text()
         assert 'Traceback' not in text and '[FATAL]' not in text, (log.name, text[-2000:])

@@ -11,10 +11,9 @@ is named on /diagnostics, the safe state comes within one watchdog period plus 0
 margin where the fault calls for it, and the loop re-engages on its own after each fault. What is
 measured and printed: error during each fault, time to the safe state, time to re-engage.
 
-Two findings are reported as expected-to-fail (imperative ``pytest.xfail`` after the must-holds):
-the touch-down after a lift-off is not soft (the controller stays in ``track``), and, now and then,
-plant_sim stalls for seconds right after the controller is SIGKILLed, so its command watchdog
-fires late (RELIABILITY.md, "Plant faults, node restarts and soak").
+One finding is reported as expected-to-fail (imperative ``pytest.xfail`` after the must-holds): now
+and then plant_sim stalls for seconds right after the controller is SIGKILLed, so its command
+watchdog fires late (RELIABILITY.md, "Plant faults, node restarts and soak").
 """
 from __future__ import annotations
 
@@ -275,13 +274,16 @@ def test_liftoff_and_touchdown(loop):
     lp.set_plant(initial_gap=0.0)
     _recover(lp, 'lift-off', rep)
     print('\n' + '\n'.join(rep))
-    # The expectation (soft-touch approach again, no force_limit trip on touch-down) is not met by
-    # the controller: a lift-off without a fault leaves it in track mode, it opens the valve on the
-    # force error and the wheel hits the surface at full speed. Reported as expected-to-fail with
-    # the figures; it passes once the controller re-enters the approach on loss of contact.
-    if not approach or 'force_limit' in faults:
-        pytest.xfail(f'touch-down after lift-off not soft: approach seen {approach}, peak force '
-                     f'{meas.max():.1f} N of the 200 N force_limit, faults {sorted(faults - {""})}')
+    # A lift-off is no fault, but the controller sequences it like one: the force below
+    # contact_threshold for contact_loss_time sends it back to approach, and the touch-down ramps
+    # from the contact force (before that it stayed in track, opened the valve on the 60 N error
+    # and touched down with 192-196 N of the 200 N force_limit).
+    assert approach, 'no soft-touch approach after the lift-off'
+    assert 'force_limit' not in faults, faults
+    assert meas.max() < SETPOINT + 30.0, f'touch-down peak {meas.max():.1f} N'  # 61.5 N seen
+    losses = [int(float(d[4].get('contact_losses', 0))) for d in diags
+              if d[1].endswith(': force loop')]
+    assert losses and max(losses) >= 1, 'contact_losses not counted on /diagnostics'
 
 
 def test_node_kills_and_restarts(loop):

@@ -82,6 +82,42 @@ def test_fault_resumes_only_after_hold_and_through_ramp():
     assert sup.fault_count == 1
 
 
+def test_loss_of_contact_in_track_approaches_again_and_touches_down_softly():
+    cfg = SupervisorConfig(approach_force=5.0, contact_threshold=2.0, ramp_rate=200.0,
+                           contact_loss_time=0.004)
+    sup = Supervisor(cfg)
+    run(sup, 0.0, 600, force=30.0)
+    assert sup.mode == 'track'
+    # lift-off: below the threshold for 3 periods is noise or a dip, the 4th ms is a loss
+    outs = run(sup, 0.6, 4, force=0.5)
+    assert [o.mode for o in outs] == ['track'] * 4
+    outs = run(sup, 0.604, 50, force=0.5)
+    assert outs[0].mode == 'approach' and outs[0].engaged and sup.contact_losses == 1
+    refs = np.array([o.reference for o in outs])
+    assert refs[0] <= 0.5 + 200.0 * DT + 1e-9          # from the force now, no jump
+    np.testing.assert_allclose(refs[-1], 5.0)          # up to the approach force, no further
+    assert not sup.fault and sup.fault_count == 0      # a lift-off is no fault
+    # touch-down: ramp from the measured force at ramp_rate, then track
+    outs = run(sup, 0.7, 400, force=3.0)
+    modes = [o.mode for o in outs]
+    assert modes[0] == 'ramp' and modes[-1] == 'track'
+    assert np.all(np.diff([o.reference for o in outs]) <= 200.0 * DT + 1e-9)
+
+
+@pytest.mark.parametrize('setpoint, kwargs', [
+    ((1.0, 0.0, 0.0), {}),                              # below approach_force: expected
+    ((0.0, 0.0, 0.0), {}),                              # the path's end / a retract
+    (SP, {'contact_loss_time': 0.0}),                   # switched off
+    (SP, {'soft_touch': False}),
+])
+def test_low_force_is_no_loss_of_contact_where_it_is_expected(setpoint, kwargs):
+    sup = Supervisor(SupervisorConfig(**kwargs))
+    run(sup, 0.0, 600, force=30.0, setpoint=setpoint)
+    outs = run(sup, 0.6, 50, force=0.5, setpoint=setpoint)
+    assert all(o.mode in ('ramp', 'track') for o in outs), [o.mode for o in outs][:5]
+    assert sup.contact_losses == 0
+
+
 def test_stroke_check_disabled_without_position():
     sup = Supervisor(SupervisorConfig(soft_touch=False))
     out = sup.step(0.0, DT, 10.0, 0.0, None, SP)
@@ -94,6 +130,8 @@ def test_stroke_check_disabled_without_position():
     (dict(ramp_rate=math.nan), 'ramp_rate'),
     (dict(stroke_limit=-1.0), 'stroke_limit'),
     (dict(approach_force=300.0, force_limit=200.0, contact_threshold=1.0), 'approach_force'),
+    (dict(contact_loss_time=-0.001), 'contact_loss_time'),
+    (dict(contact_loss_time=math.inf), 'contact_loss_time'),
 ])
 def test_bad_configuration_is_refused_with_reason(kwargs, words):
     with pytest.raises(ValueError, match=words):

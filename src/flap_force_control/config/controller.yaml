@@ -25,6 +25,7 @@
     contact_threshold: 2.0                    # [N] range 0.01..500.0
     ramp_rate: 200.0                          # [N/s] range 0.1..100000.0
     resume_hold: 0.1                          # [s] range 0.0..60.0
+    contact_loss_time: 0.004                  # [s] range 0.0..10.0
     pid:
       kp: 0.164                               # [V/N] range 0.0..10.0
       ki: 6.41                                # [V/(N s)] range 0.0..1000.0

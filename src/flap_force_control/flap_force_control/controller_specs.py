@@ -91,6 +91,9 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('ramp_rate', 'Rate of the reference ramp after contact or a resume.', 'N/s', 0.1, 1e5),
         S('resume_hold', 'How long the measurement must be healthy before the loop '
           'resumes after a fault.', 's', 0.0, 60.0),
+        S('contact_loss_time', 'With soft_touch: a force below contact_threshold for this long '
+          '(setpoint >= approach_force) is a lift-off; the loop approaches again instead of '
+          'pushing on the whole setpoint (0: off).', 's', 0.0, 10.0),
     ], 'pid': [
         S('pid.kp', 'PID proportional gain.', 'V/N', 0.0, 10.0),
         S('pid.ki', 'PID integral gain.', 'V/(N s)', 0.0, 1000.0),

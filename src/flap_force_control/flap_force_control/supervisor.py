@@ -10,7 +10,8 @@ mode     meaning
 safe     a fault is present (or was, until the measurement has been healthy for
          ``resume_hold``): the valve is held in its safe state (exhausted, no force)
 wait     healthy, but no setpoint has arrived yet: valve safe, no fault
-approach soft touch: the wheel is not yet in contact; the law tracks the small ``approach_force``
+approach soft touch: the wheel is not yet in contact (or lost it); the law tracks the small
+         ``approach_force``
 ramp     in contact: the reference moves from the measured force to the setpoint at ``ramp_rate``
 track    the reference is the setpoint with its derivatives
 ======== =====================================================================================
@@ -39,6 +40,14 @@ law's ``dt``, clamped to ``[DT_MIN_PERIODS, DT_MAX_PERIODS]`` nominal periods (c
 After a fault the loop resumes only when the measurement has been healthy for ``resume_hold``, and
 then always through ``approach`` (if not in contact) and ``ramp``: never with a jump to the
 setpoint.
+
+Loss of contact is no fault, but it is sequenced like one: in ``ramp`` or ``track``, with a
+setpoint of at least ``approach_force``, a measured force below ``contact_threshold`` for
+``contact_loss_time`` (the wheel lifted off: an edge, a retract of the CNC, a worn-through flap)
+sends the loop back to ``approach`` (counted in :attr:`Supervisor.contact_losses`). Without it the
+law would see the whole setpoint as error, open the valve fully and hit the surface at speed on
+touch-down; with it the touch-down is as soft as the first one. Setpoints below
+``approach_force`` (the path's end, a retract to 0 N) never count as a loss.
 
 :class:`LoopConfig` holds the settings of the loop around the law and the supervisor (rate, safe
 voltage, tool-weight compensation, tare, setpoint hold), and :func:`held_setpoint`,
@@ -100,6 +109,9 @@ class SupervisorConfig(ConfigMixin):
         Rate at which the reference moves to the setpoint after contact or a resume [N/s].
     resume_hold : float
         How long the measurement must be healthy before the loop resumes after a fault [s].
+    contact_loss_time : float
+        How long the force must stay below ``contact_threshold`` (setpoint at least
+        ``approach_force``) before the loop re-enters ``approach`` [s]; 0 disables it.
     """
 
     watchdog_timeout: float = 0.05   # [s]
@@ -112,6 +124,7 @@ class SupervisorConfig(ConfigMixin):
     contact_threshold: float = 2.0   # [N]
     ramp_rate: float = 200.0         # [N/s]
     resume_hold: float = 0.1         # [s]
+    contact_loss_time: float = 0.004  # [s]; 0: off (a lift-off stays in track)
 
     _prefix_reason = False
 
@@ -132,6 +145,9 @@ class SupervisorConfig(ConfigMixin):
             return f'future_stamp_tolerance must be a finite number >= 0 [s], got {t!r}'
         if not isinstance(self.resume_hold, (int, float)) or not (0 <= self.resume_hold < math.inf):
             return f'resume_hold must be a finite number >= 0 [s], got {self.resume_hold!r}'
+        v = self.contact_loss_time
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v < math.inf):
+            return f'contact_loss_time must be a finite number >= 0 [s], got {v!r}'
         if not isinstance(self.stroke_limit, (int, float)) or math.isnan(self.stroke_limit) \
                 or self.stroke_limit <= 0:
             return f'stroke_limit must be > 0 [m] (inf disables it), got {self.stroke_limit!r}'
@@ -319,6 +335,9 @@ class Supervisor:
         self._was_engaged = False
         #: Number of times a fault interrupted the loop after it had first engaged [-].
         self.fault_count = 0
+        #: Number of losses of contact that sent the loop back to ``approach`` [-].
+        self.contact_losses = 0
+        self._below_since = None
         self._prev_stamp = None
         #: Fault name of the last sample refused since the last accepted one (``''``: none).
         self.rejected = ''
@@ -429,6 +448,7 @@ class Supervisor:
             self.fault = fault
             self.mode = 'safe'
             self._healthy_since = None
+            self._below_since = None
             return SupervisorOutput('safe', fault, False, nan, nan, nan)
         if self.mode in ('safe', 'wait'):
             if self._healthy_since is None:
@@ -452,6 +472,20 @@ class Supervisor:
             else:
                 return self._move_towards(min(c.approach_force, sp) if sp > 0 else 0.0, dt,
                                           'approach')
+        if c.soft_touch and c.contact_loss_time > 0.0 and sp >= c.approach_force:
+            if force >= c.contact_threshold:
+                self._below_since = None
+            elif self._below_since is None:
+                self._below_since = t
+            elif t - self._below_since >= c.contact_loss_time - 1e-9:
+                # lifted off: approach again from the force now (no jump), ramp on contact
+                self._below_since = None
+                self.contact_losses += 1
+                self.mode = 'approach'
+                self._ref = min(self._ref, max(0.0, force))
+                return self._move_towards(min(c.approach_force, sp), dt, 'approach')
+        else:
+            self._below_since = None
         if self.mode == 'ramp':
             out = self._move_towards(sp, dt, 'ramp')
             if abs(sp - self._ref) <= 1e-9:

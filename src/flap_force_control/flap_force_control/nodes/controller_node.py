@@ -408,7 +408,8 @@ class ControllerNode(Node):
         values = {
             'mode': sup.mode, 'fault': sup.fault, 'controller_type': self.loop.controller_type,
             'trigger': self.loop.trigger, 'command_V': self.last_command,
-            'fault_count': sup.fault_count, 'loops': self.loop_count, **self.stats.report(),
+            'fault_count': sup.fault_count, 'contact_losses': sup.contact_losses,
+            'loops': self.loop_count, **self.stats.report(),
             'stale_stamps': counts['stale_stamp'], 'bad_stamps': counts['bad_stamp'],
             'dt_clamped': counts['dt_clamped'], 'stamp_fault': sup.stamp_detail,
             'wrong_frame_samples': self._wrong_frame, 'wrong_frame_seen': self._wrong_frame_seen,
