@@ -28,7 +28,9 @@ Method (output error, one replay per evaluation):
    mass-on-contact mode, near 40 Hz, shows in the force) and ``surface_position`` is fitted
    to the map again with the fitted bias. A weak prior
    ``lambda (theta - theta_0)`` (moving a parameter by a factor e costs as much as a 2 mN
-   RMS change of every sample) keeps what the data cannot tell at its starting value.
+   RMS change of every sample) keeps what the data cannot tell at its starting value. The
+   fit starts twice, from the start model and with 3x its leakage (leakage and dead band
+   trade off into a local minimum from some starts), and keeps the better optimum.
 4. Uncertainty: ``cov = kappa s^2 (J^T J + Lambda)^-1`` in theta coordinates at the optimum,
    ``s^2`` the residual variance and ``kappa`` the residuals' integrated autocorrelation time
    in samples (output-error residuals are not white; without it the covariance would claim
@@ -58,7 +60,8 @@ from flap_force_sim.plant import PneumaticPlant, valve_area_command
 
 __all__ = ['IdentificationError', 'Recording', 'Prepared', 'FitParam', 'FIT_PARAMS',
            'FitResult', 'load_bag', 'prepare', 'check_recording', 'simulate', 'rms_error',
-           'identify', 'verdict', 'MIN_DURATION', 'RECORD_HINT']
+           'identify', 'verdict', 'best_lead', 'record_closed_loop', 'write_bag', 'unit_of',
+           'MIN_DURATION', 'RECORD_HINT']
 
 #: Shortest usable recording [s].
 MIN_DURATION = 8.0
@@ -78,6 +81,8 @@ CONTACT_FORCE = 2.0
 PRIOR_RMS = 2e-3
 #: Replay window of the fit and of the reported errors [s] (:func:`simulate`).
 WINDOW = 0.5
+#: Replay window of the fit's first stage [s] (short: robust against a poor start model).
+FIRST_WINDOW = 0.5
 #: A gap between force samples or commands longer than this many control periods breaks the
 #: replay (:func:`prepare`) [-].
 GAP = 5.0
@@ -88,6 +93,8 @@ LEADS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
 #: Residual size beyond which the fit's soft-L1 loss grows linearly [N] (a stall of the
 #: recorded loop that the gap detection misses does not dominate the fit).
 ROBUST_SCALE = 1.0
+#: Factor on the start model's leakage of the fit's second start [-].
+LEAK_RESTART = 3.0
 #: Forward-difference step in theta coordinates [-].
 JAC_STEP = 1e-3
 
@@ -607,7 +614,7 @@ def simulate(params: PlantParams, d: Prepared, window: float = 0.0):
     return F, P
 
 
-def rms_error(params: PlantParams, d: Prepared, window: float = 0.0) -> float:
+def rms_error(params: PlantParams, d: Prepared, window: float = WINDOW) -> float:
     """RMS of modelled minus measured force [N] (inf if the model diverges).
 
     ``window`` as for :func:`simulate`.
@@ -926,7 +933,7 @@ def identify(train: Prepared, start: PlantParams | None = None,
             return cache[key]
         p = params_at(th)
         try:
-            F, P = simulate(p, train, window)
+            F, P = simulate(p, train, win[0])
             v = train.valid
             parts = [F[v] - train.force[v]]
             if train.pressure is not None:
@@ -960,6 +967,7 @@ def identify(train: Prepared, start: PlantParams | None = None,
         J[r0.size:] = lam * np.eye(len(th))
         return J
 
+    win = [window]
     nominal = rms_error(start, train, window)
     if not math.isfinite(nominal):
         raise IdentificationError(f'{train.rec.path}: the starting model diverges on this '
@@ -971,13 +979,29 @@ def identify(train: Prepared, start: PlantParams | None = None,
                              xtol=1e-8,
                              ftol=1e-8, gtol=1e-8)
 
+    # stage 1 in short windows (robust start), stage 2 in the reporting window (the slow
+    # balance of leakage and dead band shows over seconds)
+    win = [min(window, FIRST_WINDOW) if window > 0 else FIRST_WINDOW]
     sol = solve(th0)
     if leads:
-        again = best_lead(train, params_at(sol.x), window, leads)
+        again = best_lead(train, params_at(sol.x), win[0], leads)
         if again.lead != train.lead:
             train = again
             cache.clear()
             sol = solve(sol.x)
+    if 'leak_coefficient' in names:
+        # leakage and the dead band's edges trade off from the default start (a local minimum
+        # with the leakage at its bound, seen on simulated cells): a second start at 3x the
+        # leakage, the better fit is kept
+        alt = np.array(th0, dtype=float)
+        alt[names.index('leak_coefficient')] += math.log(LEAK_RESTART)
+        sol2 = solve(alt)
+        if sol2.cost < sol.cost:
+            sol = sol2
+    if win[0] != window:
+        win[0] = window
+        cache.clear()
+        sol = solve(sol.x)
     th = sol.x
     fitted = params_at(th)
     rd = data_residual(th)
@@ -1036,6 +1060,114 @@ def identify(train: Prepared, start: PlantParams | None = None,
         kappa=kappa, nfev=count[0], wall_time=time.perf_counter() - t_start,
         message=str(sol.message), fixed=fixed, train=train, window=window,
         free_run_rms_error=rms_error(fitted, train, 0.0))
+
+
+# ------------------------------------------------------------------------------ dry runs
+def record_closed_loop(params: PlantParams, profile, duration: float, seed: int = 0,
+                       controller: str = 'pid') -> Recording:
+    """Record a simulated cell: ``controller`` on ``params`` tracking ``profile`` at 1 kHz.
+
+    The commissioning loop without a cell (tests, benchmarks, trying the procedure): force,
+    valve command, chamber pressure and slide position and velocity, as the nodes record
+    them. The controller is built for the nominal plant (it does not know ``params``).
+
+    Parameters
+    ----------
+    params : PlantParams
+        The simulated cell.
+    profile : object with ``evaluate(t) -> (F, dF, ddF)``
+        Force reference, e.g. :class:`~flap_force_control.excitation.ExcitationProfile` [N].
+    duration : float
+        Length of the record [s].
+    seed : int
+        Sensor-noise seed.
+    controller : str
+        Control law (:func:`flap_force_control.controllers.make_controller`), default gains.
+
+    Returns
+    -------
+    Recording
+    """
+    from .controllers import make_controller, make_rate_filter
+    from .harness import nominal_model
+
+    dt = 1e-3
+    plant = PneumaticPlant(params, seed=seed, dt_sim=1e-4)
+    plant.reset(gap=0.0)
+    ctrl = make_controller(controller, None, nominal_model())
+    filt = make_rate_filter(None)
+    K = int(round(duration / dt))
+    t = np.arange(K) * dt
+    r, dr, ddr = profile.evaluate(t)
+    rows = np.empty((K, 5))
+    u = np.empty(K)
+    for k in range(K):
+        m = plant.measure()
+        y = float(m.force[0])
+        rows[k] = (m.time, y, m.pressure[0], m.position[0], m.velocity[0])
+        out = ctrl.update(y, filt.update(y, dt), float(r[k]), float(dr[k]), float(ddr[k]), dt)
+        u[k] = float(out.command)
+        plant.step(u[k], dt)
+    ts = rows[:, 0]
+    return Recording('simulated', ts, rows[:, 1], t, u, np.zeros(K, bool), ts.copy(),
+                     rows[:, 2], ts.copy(), rows[:, 3], rows[:, 4])
+
+
+def write_bag(path, rec: Recording, topics: Sequence[str] = ('force', 'valve_command',
+                                                             'chamber_pressure',
+                                                             'cylinder_state'),
+              latency: float = 3e-4) -> None:
+    """Write a recording as a rosbag2 bag (mcap) with the contract's topics and types.
+
+    Parameters
+    ----------
+    path : path-like
+        Bag directory to create.
+    rec : Recording
+    topics : sequence of str
+        Which of the four topics to write.
+    latency : float
+        Added to the command stamps, as a controller stamps a command after its sample [s].
+    """
+    from .bagio import CONTRACT_TYPES, BagWriter, make_typestore
+
+    ts = make_typestore()
+    T = ts.types
+    H, Time = T['std_msgs/msg/Header'], T['builtin_interfaces/msg/Time']
+    V3 = T['geometry_msgs/msg/Vector3']
+    w = BagWriter(Path(path), ts)
+    for name in topics:
+        w.add_topic('/' + name, CONTRACT_TYPES[name])
+    t0 = 1_700_000_000 * 10**9
+
+    def hdr(t):
+        ns = t0 + int(round(t * 1e9))
+        return ns, H(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id='tool_contact')
+
+    def ser(m):
+        return ts.serialize_cdr(m, m.__msgtype__)
+
+    for k in range(rec.force.size):
+        ns, h = hdr(rec.force_t[k])
+        if 'force' in topics:
+            w.write('/force', ns, ser(T['geometry_msgs/msg/WrenchStamped'](
+                header=h, wrench=T['geometry_msgs/msg/Wrench'](
+                    force=V3(x=0.0, y=0.0, z=float(rec.force[k])),
+                    torque=V3(x=0.0, y=0.0, z=0.0)))))
+        if 'chamber_pressure' in topics and rec.has_pressure:
+            w.write('/chamber_pressure', ns, ser(T['sensor_msgs/msg/FluidPressure'](
+                header=h, fluid_pressure=float(rec.pressure[k]), variance=0.0)))
+        if 'cylinder_state' in topics and rec.has_position:
+            w.write('/cylinder_state', ns, ser(T['sensor_msgs/msg/JointState'](
+                header=h, name=['spindle_slide'], position=np.array([rec.position[k]]),
+                velocity=np.array([rec.velocity[k]]), effort=np.zeros(0))))
+    if 'valve_command' in topics:
+        for k in range(rec.command.size):
+            ns, h = hdr(rec.command_t[k] + latency)
+            w.write('/valve_command', ns, ser(T['flap_force_msgs/msg/ValveCommand'](
+                header=h, voltage=float(rec.command[k]), limited=False,
+                safe_state=bool(rec.safe[k]), fault='')))
+    w.close()
 
 
 def unit_of(name: str) -> str:

@@ -317,9 +317,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     runs = []
     F_fit, P_fit = _series(fitted, res.train, window)
     F_nom, P_nom = _series(base, res.train, window)
+    ok = res.train.valid
     runs.append(dict(role='train', data=res.train, F_fit=F_fit, P_fit=P_fit, F_nominal=F_nom,
-                     P_nominal=P_nom, rms=_rms(F_fit - res.train.force),
-                     nominal_rms=_rms(F_nom - res.train.force),
+                     P_nominal=P_nom, rms=_rms((F_fit - res.train.force)[ok]),
+                     nominal_rms=_rms((F_nom - res.train.force)[ok]),
                      pressure=res.train.pressure))
     val_bags = []
     sq = sq_nom = 0.0
@@ -329,11 +330,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             v = ident.prepare(v.rec, lead=lead, **v.options)
         F, P = _series(fitted, v, window)
         Fn, Pn = _series(base, v, window)
-        e, en = F - v.force, Fn - v.force
+        e, en = (F - v.force)[v.valid], (Fn - v.force)[v.valid]
         runs.append(dict(role='validation', data=v, F_fit=F, P_fit=P, F_nominal=Fn,
                          P_nominal=Pn, rms=_rms(e), nominal_rms=_rms(en), pressure=v.pressure))
         val_bags.append({'bag': v.rec.path, 'duration_s': v.duration, 'rms_error': _rms(e),
-                         'nominal_rms_error': _rms(en)})
+                         'nominal_rms_error': _rms(en),
+                         'samples_used': float(np.mean(v.valid))})
         sq += float(np.sum(e ** 2))
         sq_nom += float(np.sum(en ** 2))
         count += e.size
@@ -346,6 +348,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                   for n in res.names}
     report = {
         'train': {'bag': res.train.rec.path, 'duration_s': res.train.duration,
+                  'samples_used': float(np.mean(res.train.valid)),
                   'rms_error': res.rms_error, 'nominal_rms_error': res.nominal_rms_error,
                   'free_run_rms_error': clean(res.free_run_rms_error),
                   'topics': {'chamber_pressure': res.train.pressure is not None,

@@ -1,0 +1,90 @@
+"""Wall time of ``identify_plant`` on a 30-second bag, on one core.
+
+A simulated cell whose parameters differ from the defaults (the hidden set of
+``tests/test_identify.py``, seed 3) runs the suite's PID under the commissioning excitation
+(``prbs``, 30 s about 60 N); the recording is written as a bag (force, valve_command,
+chamber_pressure, cylinder_state at 1 kHz) and the installed ``identify_plant`` fits it, pinned
+to one core with ``taskset -c 0`` where available. Prints the wall time, the model replays and
+the fit's force RMS error against the default model's::
+
+    python benchmarks/bench_identify.py [--duration 30] [--out DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flap_force_control.excitation import ExcitationProfile
+from flap_force_control.identify import record_closed_loop, write_bag
+from flap_force_sim.params import PlantParams
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def hidden(seed: int = 3) -> PlantParams:
+    """Draw the hidden cell of the tests (all identifiable parameters off their defaults)."""
+    rng = np.random.default_rng(seed)
+    p = PlantParams()
+
+    def f(lo, hi):
+        return math.exp(rng.uniform(math.log(lo), math.log(hi)))
+
+    fc = p.friction_coulomb * f(1.2, 1.6)
+    return dataclasses.replace(
+        p, valve_area_max=p.valve_area_max * f(1.2, 1.5), valve_tau=p.valve_tau * f(0.5, 0.8),
+        u_deadband_low=4.8 - rng.uniform(0.05, 0.15), u_deadband_high=5.2 + rng.uniform(0.05, 0.15),
+        dead_volume=p.dead_volume * f(1.3, 1.8), leak_coefficient=p.leak_coefficient * f(1.5, 3.0),
+        friction_coulomb=fc, friction_static=1.5 * fc, p_supply=rng.uniform(5.5e5, 6.5e5),
+        sensor_bias=rng.uniform(0.5, 1.5),
+        contact=dataclasses.replace(p.contact, E_bundle=p.contact.E_bundle * f(0.6, 0.8)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=30.0, help='bag length [s]')
+    ap.add_argument('--out', help='keep bag and reports here (default: a temporary directory)')
+    args = ap.parse_args(argv)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix='bench_identify_'))
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / 'train'
+    if bag.exists():
+        shutil.rmtree(bag)
+    t = time.perf_counter()
+    rec = record_closed_loop(hidden(), ExcitationProfile(start_time=1.0,
+                                                         duration=args.duration - 1.0),
+                             args.duration, seed=1)
+    write_bag(bag, rec)
+    print(f'# recorded a {args.duration:g} s simulated bag in {time.perf_counter() - t:.1f} s')
+    exe = ROOT / 'ros2_ws/install/flap_force_control/lib/flap_force_control/identify_plant'
+    cmd = [str(exe), str(bag), '--out', str(out / 'plant.yaml'), '--json',
+           str(out / 'report.json'), '-q']
+    if shutil.which('taskset'):
+        cmd = ['taskset', '-c', '0'] + cmd
+    t = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+    wall = time.perf_counter() - t
+    if proc.returncode != 0:
+        print(proc.stderr, file=sys.stderr)
+        return 1
+    r = json.loads((out / 'report.json').read_text())
+    load = os.getloadavg()[0]
+    print(f'identify_plant, {args.duration:g} s bag, one core: wall {wall:.1f} s (fit '
+          f'{r["fit"]["wall_time_s"]:.1f} s, {r["fit"]["replays"]} model replays of '
+          f'{r["train"]["duration_s"]:.1f} s each), force RMS {r["train"]["rms_error"]:.3g} N '
+          f'(default model {r["train"]["nominal_rms_error"]:.3g} N), load average {load:.1f}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
