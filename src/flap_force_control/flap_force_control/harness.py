@@ -417,7 +417,7 @@ class PathRunResult:
             'chattering_tv': tm.chattering_tv,
             'process_error': self.process_error().to_dict(),
             'safe_state_events': self.safe_state_events,
-            **{k: v for k, v in self.feasibility.items()},
+            **self.feasibility,
         }
 
 
@@ -556,4 +556,4 @@ def simulate_path(
         limited=arr['lim'].astype(bool), arc_length=arr['s'], on_path=arr['on'].astype(bool),
         safe_state_events=int(events), feed_override=float(feed_override),
         shaping=b.config.shaping,
-        feasibility=ps.feasibility(float(feed_override)) if hasattr(ps, 'feasibility') else {})
+        feasibility=ps.feasibility(float(feed_override)))
