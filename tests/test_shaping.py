@@ -177,3 +177,16 @@ def test_switching_shaping_on_mid_path_joins_without_a_jump():
     # joined after 12 / bandwidth = 0.6 s: the shaped trajectory exactly
     Fs, _, _ = b2.path_setpoint.shaped_at(runner.s, 1.0)
     assert F[-1] == pytest.approx(float(Fs), abs=1e-9)
+
+
+def test_a_looping_shaped_path_joins_the_next_pass_without_a_jump():
+    b = build(_values(at_end='loop', feed_override=8.0))
+    runner = SetpointRunner(b.config, b.profiles, b.path_setpoint)
+    runner.restart(0.0)
+    h = 5e-3
+    T = b.path_setpoint.duration / 8.0
+    out = [float(runner.step(k * h)[0].force) for k in range(int(1.5 * T / h))]
+    assert runner.passes == 1
+    # the end (about 77 N) and the start (about 48 N) differ by 29 N: the join decays it
+    k = int(T / h)
+    assert np.abs(np.diff(out[k - 20:k + 40])).max() < 3.0

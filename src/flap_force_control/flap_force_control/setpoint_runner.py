@@ -423,6 +423,7 @@ class SetpointRunner:
                     if loop:
                         self.s = self.s - L if self.s > L else 0.0
                         self.s = min(self.s, L)
+                        self._locked, self._join = False, None  # shaped: join the next pass
                     else:
                         self.s = L
                         self.at_path_end = True
@@ -502,6 +503,7 @@ class SetpointRunner:
                 return  # not back at the start yet
             tracker.reset(s_new)
             self.at_path_end = False
+            self._locked, self._join = False, None  # shaped: join the next pass
         self.s = tracker.update(q)
         self.path_distance = tracker.distance
         self.positions_used += 1
