@@ -8,7 +8,9 @@ traceback at the user). ROS-free except the setpoint node's ``path_file`` refusa
 marked ``ros`` on its own.
 
 Where a loader does not do this today the test is ``xfail(strict=True)`` with the behaviour seen,
-so a fix shows up as an XPASS.
+so a fix shows up as an XPASS. (The three former xfails, a path or plant/contact YAML cut inside
+a line and a 50 MB path file, are fixed: every line must end with a line end, and path files
+are limited to 16 MiB.)
 """
 from __future__ import annotations
 
@@ -135,10 +137,6 @@ def test_path_file_cut_mid_line_is_refused_naming_the_cut_line(tmp_path, cut):
     refusal(_from_csv, f, line=line)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    'PolishPath.from_csv accepts a file cut inside the last field of a line: the kept digits are '
-    'a well-formed number (line 168: feed 93.2 -> 9), the file just ends there without a newline, '
-    'so the truncation is not seen (measured: the cut sample path loads, 29.7 mm of 59.3 mm)'))
 def test_path_file_cut_in_its_last_field_is_refused(tmp_path):
     lines = _sample_lines()
     line = _first_data_line() + 160
@@ -163,9 +161,12 @@ def _big_path_text(target_bytes: int) -> tuple[str, int]:
     return ''.join(parts), 1 + z * n
 
 
-def test_oversized_path_file_with_a_bad_last_line_is_refused_naming_it(tmp_path):
-    """50 MB of good points, then one bad line: refused naming it, in bounded time."""
-    text, nlines = _big_path_text(50 * 2 ** 20)
+def test_large_path_file_with_a_bad_last_line_is_refused_naming_it(tmp_path):
+    """12 MB of good points, then one bad line: refused naming it, in bounded time.
+
+    12 MB: under the 16 MiB limit.
+    """
+    text, nlines = _big_path_text(12 * 2 ** 20)
     f = tmp_path / 'big_bad_end.csv'
     f.write_text(text + '1.0,2.0,oops\n', encoding='utf-8')
     t0 = time.monotonic()
@@ -194,15 +195,18 @@ def test_path_file_with_a_10mb_non_numeric_field_gives_a_short_refusal(tmp_path)
     refusal(_from_csv, f, line=2)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    'PolishPath.from_csv has no size limit: it reads the whole file into memory; a 50 MB file '
-    '(here: 50 MB of comment lines before the sample path) is accepted; a 4.5 MB file of 150000 '
-    'points was accepted in 3.4 s, so a 50 MB file of points takes tens of seconds in the node'))
 def test_oversized_path_file_is_refused_for_its_size(tmp_path):
+    """50 MB (comment lines before the sample path): refused for its size before it is read.
+
+    Before: accepted; 150000 points took 3.4 s, so tens of seconds in the node.
+    """
     f = tmp_path / 'big_padded.csv'
     pad = ('#' + ' ' * 98 + '\n') * (50 * 2 ** 20 // 100)
     f.write_text(pad + SAMPLE_PATH.read_text(encoding='utf-8'), encoding='utf-8')
-    refusal(_from_csv, f)
+    t0 = time.monotonic()
+    msg = refusal(_from_csv, f)
+    assert 'too large' in msg and '16 MiB' in msg, msg
+    assert time.monotonic() - t0 < 1.0
 
 
 # =========================================================================== I/O profiles
@@ -370,11 +374,6 @@ def test_plant_yaml_cut_inside_a_key_is_refused_naming_the_line(tmp_path):
     refusal(_plant_from_yaml, f, line=line)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    'PlantParams.from_yaml / ContactParams.from_yaml accept a file cut mid-line: every key after '
-    'the cut silently takes its default, and a cut inside a number leaves a well-formed number. '
-    'Measured on the shipped files: plant.yaml 45 of 90 cuts accepted (every cut in the middle '
-    'of a line; the cuts after the first character are refused), contact.yaml 15 of 30'))
 @pytest.mark.parametrize('source', ['plant', 'contact'])
 def test_plant_or_contact_yaml_cut_mid_line_is_refused(tmp_path, source):
     fn, src = ((_plant_from_yaml, PLANT_YAML) if source == 'plant'

@@ -162,7 +162,7 @@ def test_fc23_refused_by_a_module_without_it():
 def test_one_late_answer_is_swallowed_without_a_reconnect(name):
     """A single answer later than the timeout costs one period, not the connection.
 
-    The module answers one request 60 ms late (timeout 40 ms): the loop reports ``timeout``,
+    The module answers one request 220 ms late (timeout 150 ms): the loop reports ``timeout``,
     swallows the late answer (``resyncs``), writes the safe output on the same connection and
     goes on pairing each request with its own answer: no reconnect, the watchdog set once.
     """
@@ -175,7 +175,7 @@ def test_one_late_answer_is_swallowed_without_a_reconnect(name):
     plain = srv.response_delay
     srv.response_delay = lambda: late.pop() if late else plain()
     srv.start()
-    link = mb.ModbusLink(prof, '127.0.0.1', srv.port, 0.04)
+    link = mb.ModbusLink(prof, '127.0.0.1', srv.port, 0.15)
     faults, samples = [], []
     loop = mb.BridgeLoop(prof, link, 200.0, lambda: 6.0, lambda st, d: samples.append(d),
                          lambda n, d: faults.append(n), stale_after=0.0)
@@ -185,8 +185,8 @@ def test_one_late_answer_is_swallowed_without_a_reconnect(name):
         while len(samples) < 20 and time.monotonic() < deadline:
             time.sleep(0.01)
         assert len(samples) >= 20, 'the loop does not run'
-        late.append(0.06)
-        time.sleep(0.4)
+        late.append(0.22)
+        time.sleep(0.6)
         n = len(samples)
         time.sleep(0.2)
         assert len(samples) > n + 10, 'the loop did not resume'
@@ -195,6 +195,7 @@ def test_one_late_answer_is_swallowed_without_a_reconnect(name):
         srv.stop()
     st = loop.stats
     assert 'timeout' in faults and faults[-1] == '', faults
-    assert st['resyncs'] == 1 and st['reconnects'] == 0 and st['connects'] == 1, st
+    # >= 1: a loaded machine may add a late answer of its own (2 seen at a load of 11)
+    assert st['resyncs'] >= 1 and st['reconnects'] == 0 and st['connects'] == 1, st
     forces = [d.values['force'] for d in samples[-10:]]
     assert all(39.9 < f < 40.7 for f in forces), forces

@@ -211,8 +211,9 @@ def load_yaml_mapping(path, wrapper: str | None = None):
     Raises
     ------
     ValueError
-        The file is not UTF-8 text or not valid YAML (the message names the file and the
-        position).
+        The file is not UTF-8 text, not valid YAML, or ends inside a line (cut: every line,
+        the last one too, must end with a line end); the message names the file and the
+        position.
     OSError
         The file cannot be read.
     """
@@ -220,12 +221,20 @@ def load_yaml_mapping(path, wrapper: str | None = None):
 
     with open(path, encoding='utf-8') as fh:
         try:
-            data = yaml.safe_load(fh)
-        except yaml.YAMLError as exc:
-            raise ValueError(f'{path}: not valid YAML: {" ".join(str(exc).split())}') from None
+            text = fh.read()
         except UnicodeDecodeError as exc:
             raise ValueError(f'{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at '
                              f'offset {exc.start})') from None
+    if text.strip() and not text.endswith(('\n', '\r')):
+        # a file cut while written or copied: the keys after the cut would silently take their
+        # defaults and a cut inside a number leaves a well-formed, wrong number
+        raise ValueError(f'{path}:{text.count(chr(10)) + 1}: the file ends inside this line (no '
+                         f'line end after {text.splitlines()[-1][-20:]!r}): cut while it was '
+                         f'written or copied? If the file is complete, end it with a newline')
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f'{path}: not valid YAML: {" ".join(str(exc).split())}') from None
     if data is None:
         data = {}
     if wrapper is not None and isinstance(data, Mapping) and set(data) == {wrapper}:

@@ -7,8 +7,11 @@ Path file (see docs/setpoints.md): a header line naming the columns, then one po
 per line, comma separated. Columns ``x, y, z`` [mm] are required; ``nx, ny, nz``
 (surface normal pointing out of the material toward the tool, any length > 0) and
 ``feed`` [mm/min] are optional. Lines whose first non-blank character is ``#`` and
-blank lines are ignored. Any defect raises :class:`PathFileError` naming the file,
-the 1-based line number and the reason.
+blank lines are ignored. Every line, the last one too, ends with a line end: a file that
+stops inside a line was cut (a copy or a CAM export interrupted) and is refused, since the
+digits kept would be a well-formed but wrong number. Files larger than
+:data:`MAX_PATH_BYTES` are refused before they are read. Any defect raises
+:class:`PathFileError` naming the file, the 1-based line number and the reason.
 
 Geometry. The points are fitted with a parametric smoothing spline (scipy
 ``splprep``, chord-length parameter ``u``). Arc length is the integral of
@@ -39,7 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import splev, splprep
 
-__all__ = ['PathFileError', 'PolishPath', 'ProgressTracker', 'MM', 'MM_PER_MIN']
+__all__ = ['MAX_PATH_BYTES', 'PathFileError', 'PolishPath', 'ProgressTracker', 'MM',
+           'MM_PER_MIN']
 
 MM = 1e-3                 #: one millimetre [m]
 MM_PER_MIN = 1e-3 / 60.0  #: one mm/min [m/s]
@@ -49,6 +53,10 @@ _NORMAL = ('nx', 'ny', 'nz')
 _ALLOWED = _REQUIRED + _NORMAL + ('feed',)
 _MIN_POINTS = 4
 _DUP_TOL = 1e-9  # m, consecutive points closer than this are duplicates
+#: Largest path file accepted [bytes]: 16 MiB, about 500000 points; a blade section has
+#: thousands. A 4.5 MB file of 150000 points took 3.4 s to load, so larger files would stall
+#: the setpoint node for tens of seconds.
+MAX_PATH_BYTES = 16 * 2 ** 20
 
 
 def _short(text: str, limit: int = 60) -> str:
@@ -228,10 +236,20 @@ class PolishPath:
         """
         fname = os.fspath(filename)
         try:
+            size = os.path.getsize(fname)
+            if size > MAX_PATH_BYTES:
+                raise PathFileError(fname, 0, f'file too large: {size / 2 ** 20:.1f} MiB, at most '
+                                    f'{MAX_PATH_BYTES / 2 ** 20:.0f} MiB (about 500000 points); '
+                                    f'split the path or thin its points')
             with open(fname, 'r', encoding='utf-8') as fh:
                 text = fh.read()
         except (OSError, UnicodeDecodeError) as exc:
             raise PathFileError(fname, 0, f'cannot read file: {exc}') from None
+        if text and not text.endswith(('\n', '\r')):
+            n = text.count('\n') + 1
+            raise PathFileError(fname, n, 'the file ends inside this line (no line end after '
+                                f'{text.splitlines()[-1][-20:]!r}): cut while it was written or '
+                                'copied? If the file is complete, end it with a newline')
         header = None
         rows, lines = [], []
         last_line = 0
