@@ -190,3 +190,17 @@ def test_a_looping_shaped_path_joins_the_next_pass_without_a_jump():
     # the end (about 77 N) and the start (about 48 N) differ by 29 N: the join decays it
     k = int(T / h)
     assert np.abs(np.diff(out[k - 20:k + 40])).max() < 3.0
+
+
+@pytest.mark.parametrize('horizon', [0.0, 0.1])
+def test_the_horizon_bounds_the_anticipation(horizon):
+    lim = ActuatorLimits((0.0, 200.0), (500.0, 500.0), (300.0, 300.0), 1e9)  # no average
+    t = np.arange(0.0, 3.0, DT)
+    target = np.where(t >= 1.5, 180.0, 80.0)          # needs 0.2 s at 500 N/s
+    F, _, _ = shape_preview(target, DT, lim, horizon=horizon)
+    start = t[np.argmax(F > 80.0 + 1e-9)]
+    done = t[np.argmax(F >= 180.0 - 1e-9)]
+    assert start == pytest.approx(1.5 - horizon, abs=1.5e-3)
+    assert done == pytest.approx(1.5 - horizon + 0.2, abs=1.5e-3)   # late by 0.2 s - horizon
+    with pytest.raises(ValueError, match='horizon'):
+        shape_preview(target, DT, lim, horizon=-1.0)

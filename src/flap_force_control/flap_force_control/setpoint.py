@@ -749,6 +749,8 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
         raise ValueError(f'dt must be > 0, got {dt!r}')
     if r.size == 0 or not np.all(np.isfinite(r)):
         raise ValueError('target must be a non-empty array of finite forces')
+    if not horizon >= 0:
+        raise ValueError(f'horizon must be >= 0 s, got {horizon!r}')
     lo, scale, top, up, dn = _rate_tables(limits, dt)
 
     def idx(x):
@@ -765,8 +767,6 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
         v = rl[k]
         lo_k, hi_k = nxt - up[i], nxt + dn[i]
         x[k] = lo_k if v < lo_k else (hi_k if v > hi_k else v)
-    if not horizon >= 0:
-        raise ValueError(f'horizon must be >= 0 s, got {horizon!r}')
     w = int(round(horizon / dt)) if math.isfinite(horizon) else n
     if w < n - 1:
         from scipy.ndimage import maximum_filter1d, minimum_filter1d
