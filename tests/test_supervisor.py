@@ -175,8 +175,32 @@ def test_stamps_give_dt_clamped_to_the_period_range():
     assert sup.accept_sample(t + 2 * MS, t + 2 * MS) == pytest.approx(2e-3)
     assert sup.accept_sample(t + 2 * MS + 10_000, t + 3 * MS) == DT_MIN_PERIODS * 1e-3  # 0.01 ms
     assert sup.accept_sample(t + 40 * MS, t + 40 * MS) == DT_MAX_PERIODS * 1e-3        # a gap
-    assert sup.stamp_counts == {'stale_stamp': 0, 'bad_stamp': 0, 'dt_clamped': 2}
+    assert sup.stamp_counts == {'stale_stamp': 0, 'bad_stamp': 0, 'dt_clamped': 2,
+                                'clock_steps': 0}
     assert sup.stamp_detail == '' and sup.rejected == ''   # clamped, not refused
+
+
+def test_a_backward_clock_step_restarts_the_stamp_history_instead_of_refusing_samples():
+    """The clock of stamps and arrivals steps back 5 s (NTP step): the loop goes on.
+
+    Before, every sample was refused as out of order until the clock had passed the old stamps
+    again: 5 s of bad_stamp, the valve held safe.
+    """
+    sup = Supervisor(SupervisorConfig(watchdog_timeout=0.05), period=1e-3)
+    t = 1_700_000_000 * 1000 * MS
+    for k in range(5):
+        assert sup.accept_sample(t + k * MS, t + k * MS + MS // 5) > 0
+    back = t + 4 * MS - 5000 * MS
+    assert sup.accept_sample(back, back + MS // 5) == pytest.approx(1e-3)   # nominal period
+    assert sup.stamp_counts['clock_steps'] == 1 and sup.rejected == ''
+    assert 'stepped back 5.000 s' in sup.stamp_detail
+    assert sup.accept_sample(back + MS, back + MS) == pytest.approx(1e-3)
+    assert sup.accept_sample(back, back + 2 * MS) == 0.0 and sup.rejected == 'bad_stamp'
+    # a reordered datagram (1 ms before the previous) is still refused, not a clock step
+    assert sup.stamp_counts['clock_steps'] == 1
+    # samples that are old on arrival are stale, whatever the history
+    assert sup.accept_sample(back - 200 * MS, back + 3 * MS) == 0.0
+    assert sup.rejected == 'stale_stamp'
 
 
 @pytest.mark.parametrize('stamp_ms, fault, words', [

@@ -33,9 +33,11 @@ Faults, by name (the names appear on ``/diagnostics`` and in ``ValveCommand.faul
 A sample refused for its stamp is not used (the loop goes on with the previous one, as if it had not
 arrived) and is counted in :attr:`Supervisor.stamp_counts`; a single one (a reordered datagram)
 does not interrupt the loop, a stream of them trips the watchdog under the stamp fault's name, and
-the first good sample starts the resume. The time between two accepted samples' stamps is the
-law's ``dt``, clamped to ``[DT_MIN_PERIODS, DT_MAX_PERIODS]`` nominal periods (counted as
-``dt_clamped`` when outside).
+the first good sample starts the resume. A step of the clock (stamps and arrivals on the same
+clock, e.g. an NTP step) is not a stream of bad stamps: a backward step restarts the stamp history
+(``clock_steps``), a forward one gives one clamped ``dt``; the loop goes on either way. The time
+between two accepted samples' stamps is the law's ``dt``, clamped to ``[DT_MIN_PERIODS,
+DT_MAX_PERIODS]`` nominal periods (counted as ``dt_clamped`` when outside).
 
 After a fault the loop resumes only when the measurement has been healthy for ``resume_hold``, and
 then always through ``approach`` (if not in contact) and ``ramp``: never with a jump to the
@@ -342,7 +344,7 @@ class Supervisor:
         #: Fault name of the last sample refused since the last accepted one (``''``: none).
         self.rejected = ''
         #: Refused samples by fault name, and the accepted ones whose ``dt`` was clamped [-].
-        self.stamp_counts = {'stale_stamp': 0, 'bad_stamp': 0, 'dt_clamped': 0}
+        self.stamp_counts = {'stale_stamp': 0, 'bad_stamp': 0, 'dt_clamped': 0, 'clock_steps': 0}
         #: Why the last refused sample was refused, in words (``''``: none yet).
         self.stamp_detail = ''
 
@@ -364,8 +366,24 @@ class Supervisor:
             must not be used: its stamp is zero, more than ``future_stamp_tolerance`` ahead of its
             arrival, older than ``watchdog_timeout`` on arrival, or not after the previous accepted
             one. Then :attr:`rejected` names the fault and :attr:`stamp_counts` counts it.
+            A sample more than ``watchdog_timeout`` before the previous one but current on its
+            arrival is a backward step of the clock: it is used (``dt`` the nominal period), the
+            stamp history restarts from it and ``clock_steps`` counts it; a forward step gives
+            one ``dt`` clamped to ``DT_MAX_PERIODS``.
         """
         prev = self._prev_stamp
+        if (prev is not None and prev - stamp > self._watchdog_ns and stamp > 0
+                and -self._watchdog_ns <= stamp - arrival <= self._future_ns):
+            # Far before the previous sample yet current on arrival: the clock of stamps and
+            # arrivals stepped back (NTP/PTP step, sim time restarted). Refusing every sample
+            # until the clock passes the old stamps again would hold the valve safe that long;
+            # start the stamp history afresh instead (dt of this sample: the nominal period).
+            self.stamp_counts['clock_steps'] += 1
+            self.stamp_detail = (f'clock stepped back {1e-9 * (prev - stamp):.3f} s: stamp '
+                                 f'history restarted')
+            self._prev_stamp = stamp
+            self.rejected = ''
+            return self.period
         if stamp <= 0 or stamp - arrival > self._future_ns or arrival - stamp > self._watchdog_ns \
                 or (prev is not None and stamp <= prev):
             return self._refuse(stamp, arrival, prev)

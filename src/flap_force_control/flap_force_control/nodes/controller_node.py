@@ -411,7 +411,8 @@ class ControllerNode(Node):
             'fault_count': sup.fault_count, 'contact_losses': sup.contact_losses,
             'loops': self.loop_count, **self.stats.report(),
             'stale_stamps': counts['stale_stamp'], 'bad_stamps': counts['bad_stamp'],
-            'dt_clamped': counts['dt_clamped'], 'stamp_fault': sup.stamp_detail,
+            'dt_clamped': counts['dt_clamped'], 'clock_steps': counts['clock_steps'],
+            'stamp_fault': sup.stamp_detail,
             'wrong_frame_samples': self._wrong_frame, 'wrong_frame_seen': self._wrong_frame_seen,
             'tare_offset_N': self.tare_offset, 'tilt_deg': math.degrees(self.tilt()),
         }
