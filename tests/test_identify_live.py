@@ -1,0 +1,101 @@
+"""Commissioning end to end through the real nodes: record a cell, identify it, check the fit.
+
+plant_sim runs a cell whose hidden parameters the test draws (``params_file``; valve area and
+lag, dead band, leakage, friction, supply, contact stiffness and sensor bias all off the
+defaults), the controller (AFSMC, default gains) closes the loop, the setpoint_generator runs
+the commissioning excitation (``mode excitation``) and two recorders write a training bag and,
+overlapping its end, a validation bag of the same run (later excitation levels). The installed
+``identify_plant`` fits the training bag and checks the validation bag: the fitted model must
+predict its force within 0.5 N RMS and within a third of the default model's error.
+
+Measured (2026-12-15, this 2-core machine shared with other work, hidden draw of seed 5, 20 s +
+14 s bags): validation RMS 0.50-0.76 N fitted against 6.1 N for the default model with a
+single-start fit; the true hidden model itself replays that bag at 0.36-0.57 N depending on the
+command timing (the loop's scheduling jitter sets this floor, samples within a stall of the
+recorded loop are left out). The 0.5 N bound is the issue's; on a loaded machine it is close to
+the floor, the one-third bound has a wide margin.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import ros_helpers
+import yaml
+
+pytestmark = pytest.mark.ros
+
+TRAIN_S = 16.0
+VAL_S = 12.0
+
+
+def test_identify_plant_on_bags_recorded_through_the_nodes(tmp_path, domain_id, ros_context):
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from test_identify import hidden_params
+
+    from flap_force_common import ros as rc
+
+    hp = hidden_params(5)
+    hidden = tmp_path / 'hidden.yaml'
+    hidden.write_text(yaml.safe_dump(hp.to_dict()))
+    train, val = tmp_path / 'train', tmp_path / 'val'
+    t0 = time.monotonic()
+    rec_a = ros_helpers.start('flap_force_control', 'recorder', domain_id,
+                              ['--ros-args', '-p', f'output:={train}'])
+    plant = ros_helpers.start('flap_force_sim', 'plant_sim', domain_id,
+                              ['--ros-args', '-p', f'params_file:={hidden}'])
+    ctrl = ros_helpers.start('flap_force_control', 'controller', domain_id)
+    gen = ros_helpers.start('flap_force_control', 'setpoint_generator', domain_id, [
+        '--ros-args', '-p', 'mode:=excitation', '-p', 'excitation.duration:=60.0',
+        '-p', 'excitation.seed:=4', '-p', 'wait_for_subscribers:=1'])
+    procs = [rec_a, plant, ctrl, gen]
+    rec_b = None
+    node = Node('identify_live_test', context=ros_context)
+    got = []
+    node.create_subscription(WrenchStamped, 'force', got.append, rc.SENSOR_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    try:
+        # the loop runs (force flows) before the training span is timed
+        assert ros_helpers.spin_until(ex, lambda: len(got) > 500, 40), [p.poll() for p in procs]
+        ex.remove_node(node)
+        node.destroy_node()
+        time.sleep(TRAIN_S)
+        rec_b = ros_helpers.start('flap_force_control', 'recorder', domain_id,
+                                  ['--ros-args', '-p', f'output:={val}'])
+        procs.append(rec_b)
+        time.sleep(2.0)
+        out_a = ros_helpers.stop(rec_a, timeout=30)
+        time.sleep(VAL_S)
+    finally:
+        outs = {p.args[0]: ros_helpers.stop(p, timeout=30) for p in procs if p is not rec_a}
+        ex.shutdown()
+    t_rec = time.monotonic() - t0
+    for name, out in list(outs.items()) + [('recorder A', out_a)]:
+        assert 'Traceback' not in out and '[FATAL]' not in out, (name, out[-2000:])
+    exe = ros_helpers.executable('flap_force_control', 'identify_plant')
+    rep = tmp_path / 'report.json'
+    proc = subprocess.run([str(exe), str(train), '--validate', str(val), '--out',
+                           str(tmp_path / 'plant.yaml'), '--json', str(rep), '-q'],
+                          capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, (proc.stderr[-3000:], out_a[-1500:],
+                                  {k: o[-1500:] for k, o in outs.items()})
+    r = json.loads(rep.read_text())
+    info = (f'recording {t_rec:.0f} s, fit {r["fit"]["wall_time_s"]:.0f} s; train '
+            f'{r["train"]}; validation {r["validation"]}')
+    v = r['validation']
+    assert v['rms_error'] < 0.5, info
+    assert v['rms_error'] < v['nominal_rms_error'] / 3.0, info
+    # the supply and the dead band's upper edge are recovered (bag with chamber_pressure)
+    np.testing.assert_allclose(r['parameters']['p_supply']['value'], hp.p_supply, rtol=0.05,
+                               err_msg=info)
+    np.testing.assert_allclose(r['parameters']['u_deadband_high']['value'],
+                               hp.u_deadband_high, atol=0.05, err_msg=info)
+    # the params file is plant_sim's
+    from flap_force_sim.plant_sim_core import params_from_file
+    params_from_file(str(tmp_path / 'plant.yaml'))
