@@ -86,6 +86,8 @@ FIRST_WINDOW = 0.5
 #: A gap between force samples or commands longer than this many control periods breaks the
 #: replay (:func:`prepare`) [-].
 GAP = 5.0
+#: Shortest replay window [control periods].
+MIN_WINDOW = 10
 #: Samples this long after a gap are not used [s] (the replay restarts there).
 GAP_SETTLE = 0.02
 #: Zero-order-hold timings tried [control periods] (:func:`prepare`'s ``lead``).
@@ -595,7 +597,10 @@ def simulate(params: PlantParams, d: Prepared, window: float = 0.0):
     plant = PneumaticPlant(p, seed=0, dt_sim=DT_SIM, backend='numba')
     K = d.u.size
     step = K if window <= 0 else max(1, int(round(window / d.dt)))
-    starts = sorted(set(range(0, K, step)) | set(int(b) for b in d.breaks if 0 < b < K))
+    starts = []
+    for k in sorted(set(range(0, K, step)) | set(int(b) for b in d.breaks if 0 < b < K)):
+        if not starts or (k - starts[-1] >= MIN_WINDOW and K - k >= MIN_WINDOW):
+            starts.append(k)   # no window shorter than MIN_WINDOW periods
     Fs, Ps = [], []
     for i, k0 in enumerate(starts):
         k1 = starts[i + 1] if i + 1 < len(starts) else K
