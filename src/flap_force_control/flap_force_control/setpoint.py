@@ -752,10 +752,7 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
     if not horizon >= 0:
         raise ValueError(f'horizon must be >= 0 s, got {horizon!r}')
     lo, scale, top, up, dn = _rate_tables(limits, dt)
-
-    def idx(x):
-        i = int((x - lo) * scale + 0.5)
-        return 0 if i < 0 else (top if i > top else i)
+    off = 0.5 - lo * scale    # grid index of a force x: int(x * scale + off), clipped
 
     rl = r.tolist()
     n = len(rl)
@@ -763,7 +760,8 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
     x[-1] = rl[-1]
     for k in range(n - 2, -1, -1):
         nxt = x[k + 1]
-        i = idx(nxt)
+        i = int(nxt * scale + off)
+        i = 0 if i < 0 else (top if i > top else i)
         v = rl[k]
         lo_k, hi_k = nxt - up[i], nxt + dn[i]
         x[k] = lo_k if v < lo_k else (hi_k if v > hi_k else v)
@@ -785,7 +783,8 @@ def shape_preview(target, dt: float, limits: ActuatorLimits, x0: float | None = 
         y[0] = float(x0)
         for k in range(1, n):
             prev = y[k - 1]
-            i = idx(prev)
+            i = int(prev * scale + off)
+            i = 0 if i < 0 else (top if i > top else i)
             v = x[k]
             lo_k, hi_k = prev - dn[i], prev + up[i]
             y[k] = lo_k if v < lo_k else (hi_k if v > hi_k else v)
@@ -894,6 +893,11 @@ def feed_override_needed(target_of_tau, tau_end: float, feed_override: float,
 # path setpoint
 # --------------------------------------------------------------------------------------
 _ACTUATOR_CACHE = {}
+#: ``feed_override_needed`` results by (path setpoint's shaping key, override, tolerance): a
+#: rebuilt generator (every parameter change) or harness run does not search again
+_FEASIBILITY_CACHE = {}
+#: shaped trajectories by (shaping key, override, dt): the same, for ``PathSetpoint.shaped``
+_SHAPED_CACHE = {}
 
 
 def _nominal_actuator(f_lo, f_hi):
@@ -1022,6 +1026,7 @@ class PathSetpoint:
         self._actuator = actuator
         self._shaped = {}
         self._feasibility = {}
+        self._key = None
         self.path = path
         self.model = ContactModel() if model is None else model
         self.strategy = ForceStrategy() if strategy is None else strategy
@@ -1077,6 +1082,20 @@ class PathSetpoint:
         """Time to reach arc length s at the file's feed [s] (``tau(s)``)."""
         return _out(np.interp(np.asarray(s, dtype=float), self._s, self._t_tab))
 
+    def _shaping_key(self):
+        """Return a digest of what the shaping depends on (target, time table, limits, horizon)."""
+        import hashlib
+
+        if self._key is None:
+            h = hashlib.sha1()
+            for a in (self._F_target, self._t_tab, self._s):
+                h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+            lim = self.shaping_limits
+            h.update(repr((lim.force, lim.rate_up, lim.rate_down, lim.accel,
+                           self.shaping_horizon)).encode())
+            self._key = h.hexdigest()
+        return self._key
+
     def _target_of_tau(self, tau):
         return np.interp(np.interp(tau, self._t_tab, self._s), self._s, self._F_target)
 
@@ -1100,6 +1119,8 @@ class PathSetpoint:
             raise ValueError(f'feed_override must be finite and > 0, got {feed_override!r}')
         hit = self._shaped.get(k)
         if hit is None:
+            hit = _SHAPED_CACHE.get((self._shaping_key(), k, self.dt))
+        if hit is None:
             T = self.duration / k
             h = min(self.dt, SHAPING_DT)
             n = int(math.ceil(T / h)) + 1
@@ -1107,9 +1128,13 @@ class PathSetpoint:
             tau = np.minimum(t * k, self.duration)
             F, dF, ddF = shape_preview(self._target_of_tau(tau), h, self.shaping_limits,
                                        horizon=self.shaping_horizon)
-            if len(self._shaped) > 8:
-                self._shaped.clear()
-            hit = self._shaped[k] = (t * k, F, dF, ddF)
+            hit = (t * k, F, dF, ddF)
+            if len(_SHAPED_CACHE) > 16:
+                _SHAPED_CACHE.clear()
+            _SHAPED_CACHE[(self._shaping_key(), k, self.dt)] = hit
+        if len(self._shaped) > 8:
+            self._shaped.clear()
+        self._shaped[k] = hit
         return hit
 
     def shaped_at(self, s, feed_override: float = 1.0):
@@ -1135,8 +1160,14 @@ class PathSetpoint:
         k = float(feed_override)
         hit = self._feasibility.get(k)
         if hit is None:
-            r = feed_override_needed(self._target_of_tau, self.duration, k,
-                                     self.shaping_limits, self.shaping_tolerance)
+            key = (self._shaping_key(), k, self.shaping_tolerance)
+            r = _FEASIBILITY_CACHE.get(key)
+            if r is None:
+                r = feed_override_needed(self._target_of_tau, self.duration, k,
+                                         self.shaping_limits, self.shaping_tolerance)
+                if len(_FEASIBILITY_CACHE) > 64:
+                    _FEASIBILITY_CACHE.clear()
+                _FEASIBILITY_CACHE[key] = r
             at = float(np.interp(r['at_path_time'], self._t_tab, self._s))
             hit = self._feasibility[k] = {
                 'path_feasible': bool(r['feasible']),
