@@ -509,7 +509,7 @@ def simulate_path(
     hold_max = 5.0 * period
     t_next, t_msg, msg = 0.0, 0.0, (float(first.force), 0.0, 0.0)
     radius = math.inf
-    out = {k: [] for k in ('t', 'r', 'p', 'y', 'f', 'u', 'lim', 's', 'on')}
+    out = {k: [] for k in ('t', 'r', 'y', 'f', 'u', 'lim', 's', 'on')}
     k = 0
     events, tripped = 0, False
     ps = b.path_setpoint
@@ -538,7 +538,6 @@ def simulate_path(
         s = runner.s
         out['t'].append(tk)
         out['r'].append(r)
-        out['p'].append(float(ps.target_force(s)))
         out['y'].append(y)
         out['f'].append(float(plant.true_force[0]))
         out['u'].append(float(o.command))
@@ -550,6 +549,7 @@ def simulate_path(
         if runner.at_path_end:
             break
     arr = {k: np.asarray(v) for k, v in out.items()}
+    arr['p'] = np.asarray(ps.target_force(arr['s']), dtype=float)
     return PathRunResult(
         controller=name, t=arr['t'], setpoint=arr['r'], process_target=arr['p'],
         measured=arr['y'], true_force=arr['f'], command=arr['u'],
