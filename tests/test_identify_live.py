@@ -8,12 +8,15 @@ overlapping its end, a validation bag of the same run (later excitation levels).
 ``identify_plant`` fits the training bag and checks the validation bag: the fitted model must
 predict its force within 0.5 N RMS and within a third of the default model's error.
 
-Measured (2026-12-15, this 2-core machine shared with other work, hidden draw of seed 5, 20 s +
-14 s bags): validation RMS 0.50-0.76 N fitted against 6.1 N for the default model with a
-single-start fit; the true hidden model itself replays that bag at 0.36-0.57 N depending on the
-command timing (the loop's scheduling jitter sets this floor, samples within a stall of the
-recorded loop are left out). The 0.5 N bound is the issue's; on a loaded machine it is close to
-the floor, the one-third bound has a wide margin.
+Measured (2026-12-15, this 2-core machine shared with other work, hidden draw of seed 5):
+three passing runs of 65-123 s wall (about 35 s recording, the rest the fit); the one whose
+figures were printed: validation RMS 0.25 N fitted against 13.2 N for the default model, 94-96 %
+of the samples used (the rest inside stalls of the recorded loop). An earlier trial (20 s + 14 s
+bags, single-start fit): 0.50-0.76 N against 6.1 N, where the true hidden model itself replayed
+the validation bag at 0.36-0.57 N depending on the command timing: the loop's scheduling jitter
+sets that floor, so on a loaded machine the issue's 0.5 N bound is close to it; the one-third
+bound has a wide margin. A first version without the wait for the force stream recorded a
+training bag without force samples once (the loop had not come up in 16 s).
 """
 from __future__ import annotations
 
@@ -88,6 +91,7 @@ def test_identify_plant_on_bags_recorded_through_the_nodes(tmp_path, domain_id, 
     r = json.loads(rep.read_text())
     info = (f'recording {t_rec:.0f} s, fit {r["fit"]["wall_time_s"]:.0f} s; train '
             f'{r["train"]}; validation {r["validation"]}')
+    print(info)
     v = r['validation']
     assert v['rms_error'] < 0.5, info
     assert v['rms_error'] < v['nominal_rms_error'] / 3.0, info

@@ -13,10 +13,19 @@ Method (output error, one replay per evaluation):
    as the valve side applies it; a ``safe_state`` command or a gap longer than the valve
    watchdog's ``command_timeout`` is the valve's safe state ``u_min``).
 2. :func:`simulate` replays that command through
-   :meth:`flap_force_sim.plant.PneumaticPlant.run_profile` (numba backend, one compiled call,
-   ``dt_sim`` 0.5 ms: more than 1000x real time) from the recorded initial state (static
-   equilibrium at the first force sample, with the recorded chamber pressure and slide
-   position where the bag has them).
+   :meth:`flap_force_sim.plant.PneumaticPlant.run_profile` (numba backend, one compiled call
+   per window, ``dt_sim`` 0.5 ms) in windows of :data:`WINDOW` s, each started from the
+   recorded state (static equilibrium at the measured force; the measured chamber pressure,
+   slide position and speed where the bag has them; the spool at its first-order lag behind
+   the commands held before; the LuGre bristles carrying the friction that balances piston
+   and contact force). A free run over the whole bag drifts: an open-loop replay of a
+   closed-loop record accumulates the loop's timing jitter (the true plant replays a live bag
+   at about 1 N in a free run, 0.4-0.6 N in 0.5 s windows, on this machine). Samples inside
+   a gap of the force or command stream longer than :data:`GAP` periods (the loop or the
+   valve side stalled: the recorded clock no longer tells what the plant integrated) and
+   :data:`GAP_SETTLE` s after it are left out, and a window starts after each gap. The
+   command's timing against the force samples (``lead``, :func:`prepare`) is chosen from the
+   data (:func:`best_lead`).
 3. :func:`identify` fits, with :func:`scipy.optimize.least_squares` (trust region reflective,
    bounds from physics, forward-difference Jacobian), the parameters of :data:`FIT_PARAMS` the
    bag can tell: positive ones in log coordinates (``theta = ln p``), the others scaled by a
@@ -31,6 +40,8 @@ Method (output error, one replay per evaluation):
    RMS change of every sample) keeps what the data cannot tell at its starting value. The
    fit starts twice, from the start model and with 3x its leakage (leakage and dead band
    trade off into a local minimum from some starts), and keeps the better optimum.
+   The loss is soft-L1 (:data:`ROBUST_SCALE`): a stall the gap detection misses does not
+   dominate the fit.
 4. Uncertainty: ``cov = kappa s^2 (J^T J + Lambda)^-1`` in theta coordinates at the optimum,
    ``s^2`` the residual variance and ``kappa`` the residuals' integrated autocorrelation time
    in samples (output-error residuals are not white; without it the covariance would claim
