@@ -1122,7 +1122,8 @@ class PathSetpoint:
             hit = _SHAPED_CACHE.get((self._shaping_key(), k, self.dt))
         if hit is None:
             T = self.duration / k
-            h = min(self.dt, SHAPING_DT)
+            # 1 ms, coarser only for very slow runs (at most 2e5 samples: 200 s at 1 ms)
+            h = max(min(self.dt, SHAPING_DT), T / 2e5)
             n = int(math.ceil(T / h)) + 1
             t = np.arange(n) * h
             tau = np.minimum(t * k, self.duration)
