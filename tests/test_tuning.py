@@ -261,6 +261,19 @@ def test_tuned_gains_track_the_sample_path_at_least_as_well_on_the_hidden_plant(
     assert tuned['mean_abs_error'] <= 1.02 * default['mean_abs_error'], (tuned, default)
 
 
+def test_chattering_weight_adds_the_command_total_variation():
+    plants, _ = tn.draw_plants(_hidden(), tn.default_uncertainties(), 2, seed=0)
+    g = tn.default_gains('smc_sat')
+    plain = tn.evaluate('smc_sat', g, plants, quick=True)
+    weighted = tn.evaluate('smc_sat', g, plants, quick=True, chattering_weight=0.01)
+    tv = sum(plain['chattering_tv'][k] for k in ('step', 'sine'))
+    assert np.all(tv > 1.0)  # SMC sat moves its valve
+    np.testing.assert_allclose(plain['total'], plain['step'] + plain['sine'], rtol=1e-12)
+    np.testing.assert_allclose(weighted['total'] - plain['total'], 0.01 * tv, rtol=1e-9)
+    with pytest.raises(ValueError, match='chattering_weight'):
+        tn.TuneConfig(chattering_weight=-1.0)
+
+
 def test_quantile_cost_is_the_quantile_of_the_per_plant_costs():
     plant = _hidden()
     res = tn.tune('pid', plant, config=tn.TuneConfig(samples=5, quick=True, maxfev=4,

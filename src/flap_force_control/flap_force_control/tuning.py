@@ -18,7 +18,8 @@ parameters, it tunes the main gains of one law:
   70 + 60 sin(pi t) N sine (:mod:`flap_force_control.harness`, 1 kHz, 0.1 N sensor noise, one
   noise seed for every trial: common random numbers), 1e6 N for a run that diverges; over the set,
   the mean (default) or a quantile (``quantile=0.9``: the 90th percentile). The repository's tuning
-  has no chattering term, and neither has this cost. The whole set runs as one batch.
+  has no chattering term, and neither has this cost by default; ``chattering_weight`` adds that
+  many N per V/s of the valve command's total variation. The whole set runs as one batch.
 * **Search** (:func:`tune`): Nelder-Mead over log10 of the law's tuned gains (:data:`TUNED`), from
   the shipped defaults, with ``reproduce_paper``'s effort for the same number of gains (three
   gains: ``maxiter`` 60, ``xatol`` 0.02, ``fatol`` 1e-3, simplex +0.5 decade, as ``tune_pid`` and
@@ -440,6 +441,9 @@ class TuneConfig(ConfigMixin):
         Path CSV of that check (``''``: the sample blade section).
     path_candidates : int
         How many candidates the path check tries.
+    chattering_weight : float
+        Weight of the valve command's total variation in the cost [N per V/s] (:func:`evaluate`);
+        0: none, as reproduce_paper's tuning.
     """
 
     samples: int = 16
@@ -452,8 +456,12 @@ class TuneConfig(ConfigMixin):
     path_check: bool = True
     path_file: str = ''
     path_candidates: int = 3
+    chattering_weight: float = 0.0
 
     def validate(self) -> str | None:
+        w = self.chattering_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0.0 <= w < math.inf):
+            return f'chattering_weight must be a finite number >= 0 [N per V/s], got {w!r}'
         if isinstance(self.path_candidates, bool) or not isinstance(self.path_candidates, int) \
                 or self.path_candidates < 1:
             return f'path_candidates must be an integer >= 1, got {self.path_candidates!r}'
@@ -488,16 +496,27 @@ def experiments(quick: bool = False) -> dict[str, Experiment]:
 
 def evaluate(law: str, config, plants: Sequence[PlantParams], *, seed: int = 0,
              nominal: NominalModel | None = None, deadband: DeadbandConfig | None = None,
-             quick: bool = False) -> dict[str, np.ndarray]:
+             quick: bool = False, chattering_weight: float = 0.0) -> dict[str, np.ndarray]:
     """Mean |e| of each experiment on each plant of the set [N].
+
+    Parameters
+    ----------
+    chattering_weight : float
+        Weight [N per V/s] of the valve command's total variation per second
+        (:mod:`flap_force_control.metrics`' ``chattering_tv``) added to each experiment's cost;
+        0 (the default, as reproduce_paper's tuning): none.
 
     Returns
     -------
     dict
-        ``{experiment: ndarray (n,)}`` and ``"total"``: their sum per plant (the per-plant
-        cost); a diverging run counts :data:`DIVERGED` N.
+        ``{experiment: ndarray (n,)}`` (mean |e| [N]), ``"chattering_tv"``:
+        ``{experiment: ndarray (n,)}`` [V/s], and ``"total"``: the per-plant cost, the sum over
+        the experiments of mean |e| + ``chattering_weight`` x chattering_tv; a diverging run
+        counts :data:`DIVERGED` N.
     """
-    out = {}
+    out: dict = {}
+    tv: dict = {}
+    total = np.zeros(len(plants))
     for name, exp in experiments(quick).items():
         try:
             with np.errstate(all='ignore'):
@@ -505,10 +524,16 @@ def evaluate(law: str, config, plants: Sequence[PlantParams], *, seed: int = 0,
                                      exp, seed=seed, nominal=nominal, deadband=deadband,
                                      rate_filter=RateFilterConfig())
                 e = res.mean_abs_error()
+                span = res.t[-1] - res.t[0]
+                c = np.sum(np.abs(np.diff(res.command, axis=0)), axis=0) / span
         except (FloatingPointError, ValueError, OverflowError):
-            e = np.full(len(plants), math.inf)
-        out[name] = np.where(np.isfinite(e), e, DIVERGED)
-    out['total'] = sum(out[k] for k in experiments(quick))
+            e = c = np.full(len(plants), math.inf)
+        ok = np.isfinite(e) & np.isfinite(c)
+        out[name] = np.where(ok, e, DIVERGED)
+        tv[name] = np.where(ok, c, math.inf)
+        total = total + np.where(ok, e + chattering_weight * np.where(ok, c, 0.0), DIVERGED)
+    out['chattering_tv'] = tv
+    out['total'] = total
     return out
 
 
@@ -593,8 +618,9 @@ class TuneResult:
             'gains_after': self.tuned_gains(),
             'nominal': None if self.nominal is None else self.nominal.to_dict(),
             'deadband': None if self.deadband is None else self.deadband.to_dict(),
-            'per_plant_before': {k: v.tolist() for k, v in self.per_plant_before.items()},
-            'per_plant_after': {k: v.tolist() for k, v in self.per_plant_after.items()},
+            'chattering_weight': cfg.chattering_weight,
+            'per_plant_before': _listed(self.per_plant_before),
+            'per_plant_after': _listed(self.per_plant_after),
             'uncertainties': [{'name': u.name, 'fields': list(u.fields),
                                'relative_sd': u.relative_sd} for u in self.uncertainties],
             'factors': None if self.factors is None else self.factors.tolist(),
@@ -603,6 +629,11 @@ class TuneResult:
             'history': self.history,
             'wall_time': self.wall_time,
         }
+
+
+def _listed(d: dict) -> dict:
+    return {k: (_listed(v) if isinstance(v, dict) else np.asarray(v).tolist())
+            for k, v in d.items()}
 
 
 def _bounds(law: str) -> dict[str, tuple[float, float]]:
@@ -646,7 +677,7 @@ def tune(law: str, plant: PlantParams, uncertainties: Sequence[Uncertainty] | No
     t0 = time.perf_counter()
     plants, factors = draw_plants(plant, uncs, cfg.samples, cfg.seed)
     base = default_gains(law)
-    kw = dict(seed=cfg.seed, quick=cfg.quick)
+    kw = dict(seed=cfg.seed, quick=cfg.quick, chattering_weight=cfg.chattering_weight)
 
     def say(msg):
         if progress:

@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='seed of the draws and of the sensor noise (default 0)')
     p.add_argument('--quantile', type=float, default=None, metavar='Q',
                    help='cost over the set: this quantile (e.g. 0.9) instead of the mean')
+    p.add_argument('--chattering-weight', type=float, default=0.0, metavar='W',
+                   help='add W N per V/s of valve-command total variation to the cost (default 0, '
+                        "as reproduce_paper's tuning: tracking only)")
     p.add_argument('--model', choices=MODELS, default='auto',
                    help="the controllers' model (nominal.*, valve dead band): plant = the plant "
                         "file's, default = the node's defaults, auto = whichever gives the "
@@ -114,7 +117,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = tn.TuneConfig(samples=args.samples or (4 if args.quick else 16), seed=args.seed,
                             quantile=args.quantile, model=args.model, maxiter=args.maxiter,
                             maxfev=args.maxfev, quick=args.quick,
-                            path_check=not args.no_path_check, path_file=args.path)
+                            path_check=not args.no_path_check, path_file=args.path,
+                            chattering_weight=args.chattering_weight)
         if args.path:
             from flap_force_control.path import PolishPath
             PolishPath.from_csv(args.path)  # refused here with file and line, not after tuning
