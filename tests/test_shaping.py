@@ -84,7 +84,7 @@ def test_actuator_limits_from_the_nominal_plant():
     a = actuator_limits_from_plant(None, 10.0, 150.0)
     up, dn = (np.asarray(x) for x in (a.rate_up, a.rate_down))
     # valve fully open fills 10 -> 150 N in about 35 ms; exhausting is slowest near 10 N
-    # (the chamber pressure nears the atmosphere): measured 400-25000 N/s up, 270-4000 down
+    # (the chamber pressure nears the atmosphere): measured 810-7400 N/s up, 520-4100 down
     assert up.min() > 300.0 and np.median(up) > 2000.0
     assert dn[0] < dn[len(dn) // 2] and dn.min() > 100.0
     assert 1e4 < a.accel < 1e7
