@@ -152,8 +152,9 @@ def test_harness_path_run_reports_tracking_and_process_error_apart():
     assert set(summary['process_error']) == {'rms', 'max', 'mean_abs', 'samples'}
     assert {'rms_error', 'max_abs_error', 'safe_state_events', 'feed_override_needed',
             'path_feasible'} <= set(summary)
-    # the published setpoint lags the leading edge's jumps (rate 200 N/s): the process error
-    # is far larger than the tracking error (measured RMS 14-20 N against 1-4 N at 4x)
+    # the published setpoint cannot follow the leading edge's 140 N jump in 4 ms: the process
+    # error is far larger than the tracking error (measured at 4x, seeds 0 and 1: RMS 12.85 N
+    # against 3.39 N with the default preview shaping, 19.6 against 3.0 N with the filter)
     assert pe.rms > 2.0 * summary['rms_error']
     assert pe.max > 100.0
     assert summary['path_feasible'] is False
