@@ -139,6 +139,9 @@ def test_report_uncertainties_become_relative_spreads(tmp_path):
     assert uncs['leak_coefficient'].relative_sd == tn.MAX_RELATIVE_SD  # not identified: capped
     plants, _ = tn.draw_plants(plant, list(uncs.values()), 5, seed=1)
     assert len({p.valve_area_max for p in plants}) == 5
+    floored = {u.name: u for u in tn.load_uncertainties(path, plant, min_relative_sd=0.15)}
+    np.testing.assert_allclose(floored['valve_area_max'].relative_sd, 0.15)
+    np.testing.assert_allclose(floored['friction_coulomb'].relative_sd, 0.3)  # above the floor
 
 
 @pytest.mark.parametrize('content, match', [

@@ -248,7 +248,8 @@ def _value_of(plant: PlantParams, name: str) -> float:
     return float(getattr(plant, name))
 
 
-def load_uncertainties(path, plant: PlantParams) -> list[Uncertainty]:
+def load_uncertainties(path, plant: PlantParams,
+                       min_relative_sd: float = 0.0) -> list[Uncertainty]:
     """Uncertain parameters from an ``identify_plant`` report (``report.json``).
 
     Reads ``parameters: {name: {value, uncertainty, unit}}`` (one standard deviation, in the
@@ -259,7 +260,9 @@ def load_uncertainties(path, plant: PlantParams) -> list[Uncertainty]:
     is taken as that cap; zero means "not uncertain" and the entry is left out, as is
     ``sensor_bias`` (a constant offset of the reading does not change the tracking of it).
     ``friction_static`` moves with ``friction_coulomb`` unless the report has it too (as
-    ``identify_plant`` fits it).
+    ``identify_plant`` fits it). ``min_relative_sd`` [-] is a floor on every relative standard
+    deviation: a least-squares fit to one bag gives statistical uncertainties (0.2-2 % seen) far
+    below how much a cell changes between bags (temperature, wear, supply).
 
     Raises
     ------
@@ -304,7 +307,8 @@ def load_uncertainties(path, plant: PlantParams) -> list[Uncertainty]:
         elif fld == 'p_supply':
             centre = centre - plant.p_atm  # the gauge part moves
         rel = unc / abs(centre) if centre != 0 else math.inf
-        out.append(Uncertainty(str(name), (fld,), float(min(rel, MAX_RELATIVE_SD))))
+        rel = max(min(rel, MAX_RELATIVE_SD), min_relative_sd)
+        out.append(Uncertainty(str(name), (fld,), float(rel)))
     # identify_plant scales friction_static with friction_coulomb when it fits only the latter:
     # move them together (a friction_coulomb drawn above friction_static is not a plant)
     fields = {f for u in out for f in u.fields}

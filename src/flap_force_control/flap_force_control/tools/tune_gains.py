@@ -51,6 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="identify_plant report: its parameters' uncertainties set the Monte Carlo "
                         f'spread (default: {100 * DEFAULT_SPREAD:g} %% on valve gain and lag, dead '
                         'band, dead volume, leakage, friction, supply pressure, contact stiffness)')
+    p.add_argument('--min-spread', type=float, default=0.05, metavar='F',
+                   help="floor on each --report parameter's relative standard deviation (default "
+                        "0.05: a fit's statistical uncertainty is far below how much a cell "
+                        'drifts between runs)')
     p.add_argument('--controller', required=True, choices=LAWS, metavar='LAW',
                    help='control law: ' + ', '.join(LAWS))
     p.add_argument('--out', required=True, metavar='GAINS_YAML',
@@ -112,7 +116,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.seed < 0:
             raise ValueError(f'--seed must be >= 0, got {args.seed}')
         plant = tn.load_plant(args.plant)
-        uncs = (tn.load_uncertainties(args.report, plant) if args.report
+        if not 0.0 <= args.min_spread <= tn.MAX_RELATIVE_SD:
+            raise ValueError(f'--min-spread must be in [0, {tn.MAX_RELATIVE_SD}], '
+                             f'got {args.min_spread}')
+        uncs = (tn.load_uncertainties(args.report, plant, args.min_spread) if args.report
                 else tn.default_uncertainties())
         cfg = tn.TuneConfig(samples=args.samples or (4 if args.quick else 16), seed=args.seed,
                             quantile=args.quantile, model=args.model, maxiter=args.maxiter,
