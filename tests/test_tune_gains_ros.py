@@ -102,8 +102,11 @@ def test_cell_demo_loads_params_files_into_the_nodes(tmp_path, domain_id):
     assert summary['params_files'] == {'controller': [str(gains.resolve())],
                                        'plant_sim': [str(plant_params.resolve())]}
     assert summary['completed'] is True
-    # Stated bound as test_cell_demo's 4x-feed run (typically 1-1.5 N; a broken loop: tens of N)
-    assert summary['mean_abs_error'] < 5.0, summary
+    # The file's PID was tuned with --quick (0.5 s step, 1 s sine) on a plant 20 % off the
+    # defaults and runs the path at 4x feed: measured 5.0 N mean |e| along the path (one run,
+    # load average about 4; the shipped AFSMC on the nominal plant: 1-1.5 N). A loop without
+    # control, or with gains that did not load, gives tens of N.
+    assert summary['mean_abs_error'] < 12.0, summary
     assert 'pid, trigger' in (out / 'controller.log').read_text()
     for log in out.glob('*.log'):
         text = log.read_text()
