@@ -135,8 +135,18 @@ def test_topics_carry_units_frame_and_joint(harness):
     np.testing.assert_allclose(c.position[0], 0.025, atol=1e-6)
 
 
-def test_force_rises_to_core_steady_state_at_8V(harness):
-    h = harness
+@pytest.fixture
+def harness_patient(ros_context):
+    # command_timeout 5 s: a stall of the test process (seen once, 0.51 s, in a fresh-clone run:
+    # the peer's 100 Hz commands stopped, plant_sim went safe and the force fell to 120 N) must
+    # not end the 8 V hold; the watchdog itself is tested below with 0.5 s and 0.1 s
+    h = Harness(ros_context, {'command_timeout': 5.0, 'diagnostics_period': 0.2})
+    yield h
+    h.close()
+
+
+def test_force_rises_to_core_steady_state_at_8V(harness_patient):
+    h = harness_patient
     expected = core_steady_force(8.0)
     h.voltage = 8.0
     assert h.spin_until(lambda: h.node.valve_state == 'active', 5)
