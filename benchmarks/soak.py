@@ -8,11 +8,14 @@ seconds samples
 - RSS [MB] (``VmRSS`` of /proc/<pid>/status) and CPU [% of one core over the interval]
   (/proc/<pid>/stat) of each process,
 - the controller's latency p99 [ms], late commands and overruns (its /diagnostics),
-- plant_sim's late ticks and overruns (its /diagnostics).
+- plant_sim's late ticks and overruns (its /diagnostics),
+- the tracking: mean |e| of the engaged ``controller_state`` samples over the interval [N].
 
 Prints a table per sample and a verdict: a process's memory growth from the first sample (after
 start-up and a 20 s warm-up) to the last must stay below ``--bound-mb`` (20 MB) or
-``--bound-pct`` (10 %) of its first RSS, whichever is larger; every process must still be running.
+``--bound-pct`` (10 %) of its first RSS, whichever is larger; every interval's mean |e| must stay
+below ``--bound-error`` (1 N: the loop must not degrade with time); every process must still be
+running.
 Everything is stopped with SIGINT at the end. Exit status 0 when the verdict is PASS.
 
 Usage (after ``source ros2_ws/env.sh``)::
@@ -68,12 +71,19 @@ def main(argv=None) -> int:
     ap.add_argument('--warmup', type=float, default=20.0)
     ap.add_argument('--bound-mb', type=float, default=20.0)
     ap.add_argument('--bound-pct', type=float, default=10.0)
+    ap.add_argument('--bound-error', type=float, default=1.0,
+                    help='largest mean |e| of any interval after warm-up [N] (default '
+                         '%(default)s): a slow drift of the law (such as the AFSMC adaptation '
+                         'drift that a memory-only soak missed) fails the soak')
     args = ap.parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+
+    from flap_force_common import ros as rc
+    from flap_force_msgs.msg import ControllerState
 
     domain = ros_helpers.unique_domain_id()
     tmp = tempfile.mkdtemp(prefix='soak_')
@@ -96,6 +106,13 @@ def main(argv=None) -> int:
     diag = {}
     node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: [
         diag.__setitem__(s.name, {kv.key: kv.value for kv in s.values}) for s in m.status], 50)
+    err = [0.0, 0]     # sum of |e| [N] and count of engaged controller_state samples
+
+    def on_state(m):
+        if not m.safe_state and m.error == m.error:
+            err[0] += abs(m.error)
+            err[1] += 1
+    node.create_subscription(ControllerState, 'controller_state', on_state, rc.SENSOR_QOS)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     rows = []
@@ -112,9 +129,9 @@ def main(argv=None) -> int:
         head = ('| t [s] | ' + ' | '.join(f'RSS {n} [MB]' for n in NAMES) + ' | '
                 + ' | '.join(f'CPU {n} [%]' for n in NAMES)
                 + ' | ctrl p99 [ms] | ctrl late | ctrl overruns | plant late | plant overruns '
-                  '| bag [MB] |')
+                  '| bag [MB] | mean abs e [N] |')
         print(head)
-        print('| ' + ' | '.join(['---'] * (2 * len(NAMES) + 7)) + ' |')
+        print('| ' + ' | '.join(['---'] * (2 * len(NAMES) + 8)) + ' |')
 
         def sample(t_now):
             nonlocal c_prev, t_prev
@@ -132,13 +149,18 @@ def main(argv=None) -> int:
             row['plant_late'] = tm.get('late_ticks', '?')
             row['plant_overruns'] = tm.get('overruns', '?')
             row['bag'] = dir_mb(tmp)
+            row['mae'] = err[0] / err[1] if err[1] else float('nan')
+            row['mae_n'] = err[1]
+            err[0], err[1] = 0.0, 0
             rows.append(row)
             print(f"| {row['t']:.0f} | " + ' | '.join(f"{row['rss'][n]:.1f}" for n in NAMES)
                   + ' | ' + ' | '.join(f"{row['cpu'][n]:.0f}" for n in NAMES)
                   + f" | {float(row['p99']):.2f} | {row['late']} | {row['overruns']} | "
-                  f"{row['plant_late']} | {row['plant_overruns']} | {row['bag']:.0f} |",
+                  f"{row['plant_late']} | {row['plant_overruns']} | {row['bag']:.0f} | "
+                  f"{row['mae']:.3f} |",
                   flush=True)
 
+        err[0], err[1] = 0.0, 0
         sample(t_start)
         end = t_start + 60.0 * args.minutes
         next_t = t_start + args.interval
@@ -193,6 +215,13 @@ def main(argv=None) -> int:
               f'growth {g:+6.1f} MB ({g / hours if hours else float("nan"):+.1f} MB/h), bound '
               f'{bound:.1f} MB: {"ok" if good else "EXCEEDED"}; CPU mean '
               f'{sum(cpu) / len(cpu):.0f} %')
+    maes = [r['mae'] for r in rows[1:]]
+    worst = max(maes) if maes else float('nan')
+    track_ok = bool(maes) and all(m == m for m in maes) and worst < args.bound_error
+    ok = ok and track_ok
+    print(f'# tracking: mean |e| per interval {maes[0]:.3f} (first) -> {maes[-1]:.3f} (last), '
+          f'worst {worst:.3f} N over {len(maes)} intervals (bound {args.bound_error:g} N): '
+          f'{"ok" if track_ok else "EXCEEDED"}' if maes else '# tracking: no interval measured')
     print(f'# controller latency p99 {first["p99"]} -> {last["p99"]} ms; late commands '
           f'{first["late"]} -> {last["late"]}, overruns {first["overruns"]} -> {last["overruns"]}; '
           f'plant late ticks {first["plant_late"]} -> {last["plant_late"]}, overruns '

@@ -5,7 +5,8 @@ Without a leak the sensor noise drives ``theta_g`` down (``|s|`` in steady state
 about a minute at 1 kHz (20 s at the 2.6 ms period a Modbus module carries) the loop oscillates
 with several N of error. Measured (offline harness, nominal plant, 40 N hold, seed 0): sigma 0,
 g_hat 256e3 -> 80e3 N/(s^2 V) in 60 s, 240 s hold mean |e| 0.13 / 11.6 / 15.5 / 18.3 N by quarter;
-sigma 0.3 1/s (the default), g_hat 254e3 at 240 s, 0.09-0.11 N throughout. docs/controllers.md.
+sigma 0.3 1/s, g_hat 254e3 at 240 s, 0.09-0.11 N throughout; the default is 1 1/s (0.3 did not hold
+the whole suite on 2 cores live). docs/controllers.md.
 """
 from __future__ import annotations
 

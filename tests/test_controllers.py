@@ -237,6 +237,7 @@ def _ideal_plant_run(law, dt=1e-3, t_end=3.0):
         adapt_limit=math.inf,
         separate_g=False,
         freeze_when_limited=False,
+        sigma=0.0,   # the Lyapunov argument is the unmodified law's (the leak pulls V down)
         law=law,
         centres_1=centres,
         widths_1=[0.3],

@@ -56,7 +56,7 @@
       g_min: 10000.0                          # [N/(s^2 V)] range 1e-09..1000000000.0
       dead_zone: 7.7                          # [N/s] range 0.0..10000000.0
       adapt_limit: 300.0                      # [N/s] range 0.0..inf
-      sigma: 0.3                              # [1/s] range 0.0..10000.0
+      sigma: 1.0                              # [1/s] range 0.0..10000.0
       theta_f_bound: .inf                     # [N/s^2] range 0.0..inf
       inputs: "state"                         # one of state|error
       centres_1: [0.0, 35.0, 70.0, 105.0, 140.0]  # [N] at least 1 value(s)

@@ -63,7 +63,7 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConf
   g_min: 10000.0
   dead_zone: 7.7
   adapt_limit: 300.0
-  sigma: 0.3
+  sigma: 1.0
   theta_f_bound: .inf
   inputs: state
   centres_1: [0.0, 35.0, 70.0, 105.0, 140.0]

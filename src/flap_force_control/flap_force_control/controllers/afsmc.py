@@ -36,7 +36,7 @@ Robustness modifications (all optional, documented per field of :class:`AFSMCCon
   ``s`` would otherwise fling the parameters (Slotine and Li's "adaptive inside, robust
   outside" modification);
 * sigma-modification: ``theta' += -sigma (theta - theta_0)``, a leak towards the initial
-  (nominal) values; on by default (0.3 1/s): without it the noise drives ``theta_g`` down
+  (nominal) values; on by default (1 1/s): without it the noise drives ``theta_g`` down
   (the dead zone does not cover the noise's ``|s|``) until the loop oscillates;
 * ``freeze_when_limited``: no adaptation while the valve command is clipped (the plant
   does not see ``u`` then);
@@ -112,9 +112,10 @@ class AFSMCConfig(SlidingModeConfig):
     g_min: float = 1.0e4  # projection floor of every theta_g element [N/(s^2 V)]
     dead_zone: float = 7.7  # no adaptation while |s| <= dead_zone [N/s]
     adapt_limit: float = 300.0  # no adaptation while |s| > adapt_limit (reaching phase) [N/s]
-    sigma: float = 0.3  # sigma-modification leak towards theta_0 [1/s]; 0: none (the paper's
+    sigma: float = 1.0  # sigma-modification leak towards theta_0 [1/s]; 0: none (the paper's
     # law). Without it theta_g drifts down under sensor noise on a held or slowly varying force
-    # until the loop oscillates (about a minute at 1 kHz, 20 s at 400 Hz; docs/controllers.md)
+    # until the loop oscillates (about a minute at 1 kHz, 20 s at 400 Hz); 0.3 held that but not
+    # the irregular timing of the whole suite on 2 cores (docs/controllers.md)
     theta_f_bound: float = math.inf  # box |theta_f - theta_f0| <= bound [N/s^2]
     inputs: str = 'state'  # fuzzy inputs: "state" (x, x') or "error" (e, e')
     centres_1: tuple = (0.0, 35.0, 70.0, 105.0, 140.0)  # centres of input 1 (x or e) [N]
