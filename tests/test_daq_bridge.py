@@ -129,6 +129,66 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
                 assert procs[name].returncode == 0, f'{name}: {out[-2000:]}'
 
 
+def test_bridge_sigkill_module_watchdog_zeroes_the_valve_and_a_restart_resumes(ros_context,
+                                                                              domain_id):
+    """daq_bridge SIGKILLed mid-run: the module's watchdog zeroes the valve, a restart resumes.
+
+    Nothing writes the valve any more, so the module's own fieldbus watchdog (WAGO profile, 0.1 s)
+    drives the output to 0 V (exhaust); the controller goes safe on stale_force, nothing else
+    crashes; a new bridge reconnects and the loop resumes. Seen: expiry reported 0.29 s after the
+    kill (the module reports every 0.2 s).
+    """
+    import signal
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    port = free_port()
+    bridge_args = ['--ros-args', '-p', f'port:={port}', '-p', 'rate:=500.0']
+    procs = {'virtual_io': rh.start('flap_force_sim', 'virtual_io', domain_id,
+                                    ['--ros-args', '-p', f'port:={port}', '-p', 'latency:=0.0005',
+                                     '-p', 'diagnostics_period:=0.2']),
+             'daq_bridge': rh.start('flap_force_sim', 'daq_bridge', domain_id, bridge_args),
+             'controller': rh.start('flap_force_control', 'controller', domain_id,
+                                    ['--ros-args', '-p', 'rate:=500.0'])}
+    obs = Observer(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(obs.node)
+
+    def module():
+        d = obs.diag.get('virtual_io: module')
+        return d[2] if d else {}
+    try:
+        assert rh.spin_until(ex, lambda: len(obs.force) > 50, 30.0), 'no force from the bridge'
+        obs.setpoint(40.0)
+        assert rh.spin_until(ex, lambda: _mode(obs) == 'track', 30.0), obs.diag
+        assert rh.spin_until(ex, lambda: float(module().get('output_voltage', 0.0)) > 2.0, 5.0)
+        assert module().get('watchdog_running') == 'True', module()
+        procs['daq_bridge'].send_signal(signal.SIGKILL)
+        procs['daq_bridge'].wait(10)
+        t_kill = time.monotonic()
+        assert rh.spin_until(ex, lambda: module().get('watchdog_expired') == 'True', 5.0), \
+            module()
+        t_wd = time.monotonic() - t_kill
+        assert float(module()['output_voltage']) == 0.0
+        assert rh.spin_until(ex, lambda: _mode(obs) == 'safe', 5.0), obs.diag
+        assert obs.diag['controller: force loop'][2].get('fault') == 'stale_force'
+        print(f'daq_bridge SIGKILL: module watchdog expired, output 0 V, seen {t_wd:.2f} s after '
+              f'the kill (watchdog 0.1 s, diagnostics every 0.2 s); controller safe (stale_force)')
+        for name in ('virtual_io', 'controller'):
+            assert procs[name].poll() is None, f'{name} died'
+        procs['daq_bridge'] = rh.start('flap_force_sim', 'daq_bridge', domain_id, bridge_args)
+        assert rh.spin_until(ex, lambda: _mode(obs) == 'track', 30.0), obs.diag
+        assert rh.spin_until(ex, lambda: module().get('watchdog_expired') == 'False', 5.0)
+        assert rh.spin_until(ex, lambda: len(obs.force) > 100 and np.mean(
+            [abs(f - 40.0) for _, f in obs.force[-100:]]) < 2.0, 15.0), 'no settling after restart'
+    finally:
+        ex.shutdown()
+        obs.node.destroy_node()
+        for name in ('controller', 'daq_bridge', 'virtual_io'):
+            if name in procs and procs[name].poll() is None:
+                rh.stop(procs[name])
+
+
 def test_help_and_refused_profile(domain_id, tmp_path):
     import subprocess
 
