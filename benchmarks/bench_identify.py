@@ -12,9 +12,7 @@ the fit's force RMS error against the default model's::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -23,31 +21,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from flap_force_control.excitation import ExcitationProfile
 from flap_force_control.identify import record_closed_loop, write_bag
-from flap_force_sim.params import PlantParams
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'tests'))
 
-
-def hidden(seed: int = 3) -> PlantParams:
-    """Draw the hidden cell of the tests (all identifiable parameters off their defaults)."""
-    rng = np.random.default_rng(seed)
-    p = PlantParams()
-
-    def f(lo, hi):
-        return math.exp(rng.uniform(math.log(lo), math.log(hi)))
-
-    fc = p.friction_coulomb * f(1.2, 1.6)
-    return dataclasses.replace(
-        p, valve_area_max=p.valve_area_max * f(1.2, 1.5), valve_tau=p.valve_tau * f(0.5, 0.8),
-        u_deadband_low=4.8 - rng.uniform(0.05, 0.15), u_deadband_high=5.2 + rng.uniform(0.05, 0.15),
-        dead_volume=p.dead_volume * f(1.3, 1.8), leak_coefficient=p.leak_coefficient * f(1.5, 3.0),
-        friction_coulomb=fc, friction_static=1.5 * fc, p_supply=rng.uniform(5.5e5, 6.5e5),
-        sensor_bias=rng.uniform(0.5, 1.5),
-        contact=dataclasses.replace(p.contact, E_bundle=p.contact.E_bundle * f(0.6, 0.8)))
+from test_identify import hidden_params  # noqa: E402  the tests' hidden cell (seed 3)
 
 
 def main(argv=None) -> int:
@@ -61,7 +41,7 @@ def main(argv=None) -> int:
     if bag.exists():
         shutil.rmtree(bag)
     t = time.perf_counter()
-    rec = record_closed_loop(hidden(), ExcitationProfile(start_time=1.0,
+    rec = record_closed_loop(hidden_params(3), ExcitationProfile(start_time=1.0,
                                                          duration=args.duration - 1.0),
                              args.duration, seed=1)
     write_bag(bag, rec)
