@@ -772,6 +772,22 @@ def make_figures(results: Sequence[BagAnalysis]) -> Dict[str, bytes]:
     return out
 
 
+def html_head(title: str) -> str:
+    """Return the opening of a self-contained HTML report page (charset, title, style)."""
+    return ('<!DOCTYPE html><html><head><meta charset="utf-8">'
+            f'<title>{html.escape(title)}</title>'
+            '<style>body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;'
+            'margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 6px;font-size:12px}'
+            'img{max-width:100%}</style></head><body>')
+
+
+def html_images(images: Dict[str, bytes]) -> List[str]:
+    """Return one heading and one inline (base64) PNG per figure, in order."""
+    return [f'<h2>{html.escape(name.replace("_", " "))}</h2>'
+            f'<img alt="{html.escape(name)}" src="data:image/png;base64,'
+            f'{base64.b64encode(png).decode("ascii")}">' for name, png in images.items()]
+
+
 def make_report(results: Sequence[BagAnalysis], images: Dict[str, bytes]) -> str:
     """One self-contained HTML page: the tables and the images (base64)."""
     def table(cols, dicts):
@@ -781,11 +797,7 @@ def make_report(results: Sequence[BagAnalysis], images: Dict[str, bytes]) -> str
         return f'<table><tr>{head}</tr>{body}</table>'
 
     dicts = [r.to_dict() for r in results]
-    parts = ['<!DOCTYPE html><html><head><meta charset="utf-8">'
-             '<title>flap-force bag report</title>',
-             '<style>body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;'
-             'margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 6px;font-size:12px}'
-             'img{max-width:100%}</style></head><body>',
+    parts = [html_head('flap-force bag report'),
              '<h1>Force tracking report</h1>', table(TABLE_COLS, dicts),
              '<p>mean|e|: mean absolute tracking error over the run (transient included); '
              'settled: after the settling window; TV: total variation of the valve command per '
@@ -795,10 +807,7 @@ def make_report(results: Sequence[BagAnalysis], images: Dict[str, bytes]) -> str
         if d['segments']:
             parts.append(f'<h2>Segments of {html.escape(d["path"])}</h2>')
             parts.append(table(SEG_COLS, d['segments']))
-    for name, png in images.items():
-        parts.append(f'<h2>{html.escape(name.replace("_", " "))}</h2>'
-                     f'<img alt="{html.escape(name)}" src="data:image/png;base64,'
-                     f'{base64.b64encode(png).decode("ascii")}">')
+    parts += html_images(images)
     parts.append('</body></html>')
     return '\n'.join(parts)
 

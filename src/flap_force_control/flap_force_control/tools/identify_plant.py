@@ -27,7 +27,6 @@ one line on stderr saying what to record or fix.
 from __future__ import annotations
 
 import argparse
-import base64
 import html
 import io
 import json
@@ -40,6 +39,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from flap_force_control import identify as ident
+from flap_force_control.tools.analyze_bag import html_head, html_images
 from flap_force_sim.params import PlantParams
 
 __all__ = ['main', 'build_parser', 'plant_yaml', 'make_report']
@@ -209,11 +209,7 @@ def make_report(report: dict, images: Dict[str, bytes]) -> str:
         return '' if v is None else (f'{v:.4g}' if isinstance(v, float) else str(v))
 
     tr, va = report['train'], report['validation']
-    parts = ['<!DOCTYPE html><html><head><meta charset="utf-8">'
-             '<title>flap-force plant identification</title>',
-             '<style>body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;'
-             'margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 6px;font-size:12px}'
-             'img{max-width:100%}</style></head><body>',
+    parts = [html_head('flap-force plant identification'),
              '<h1>Plant identification</h1>',
              '<table><tr><th>bag</th><th>role</th><th>force RMS error, fitted [N]</th>'
              '<th>start model [N]</th></tr>',
@@ -240,10 +236,7 @@ def make_report(report: dict, images: Dict[str, bytes]) -> str:
                  f'correlation time {fit["kappa"]:.3g} samples (the uncertainties include it); '
                  f'command timing {fit["lead_periods"]:g} control periods; optimiser: '
                  f'{esc(fit["message"])}</p>')
-    for name, png in images.items():
-        parts.append(f'<h2>{esc(name.replace("_", " "))}</h2>'
-                     f'<img alt="{esc(name)}" src="data:image/png;base64,'
-                     f'{base64.b64encode(png).decode("ascii")}">')
+    parts += html_images(images)
     parts.append('</body></html>')
     return '\n'.join(parts)
 
