@@ -275,7 +275,21 @@ def step_limit(experiment: Experiment = STEP, seeds: int = 5, params: PlantParam
     return {k: float(np.mean([p[k] for p in per])) for k in per[0]}
 
 
-# --------------------------------------------------------------------------- PID tuning
+# --------------------------------------------------------------------------- tuning
+def _tuning_cost(law: str, cfg, exps, seed: int, nominal, params: PlantParams) -> float:
+    """Return the tuners' cost: sum of mean|e| over ``exps`` on ``params`` [N] (diverged: 1e6)."""
+    total = 0.0
+    for exp in exps.values():
+        try:
+            res = run_controller(law, cfg, params, exp, seed=seed, nominal=nominal,
+                                 deadband=DEADBAND, rate_filter=RATE_FILTER)
+            mae = float(res.mean_abs_error()[0])
+        except FloatingPointError:  # a diverging trial
+            mae = math.inf
+        total += mae if math.isfinite(mae) else 1e6
+    return total
+
+
 def tune_pid(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=None) -> PIDConfig:
     """Tune a PI(D) on the nominal plant: minimise mean|e|(step) + mean|e|(sine).
 
@@ -292,13 +306,7 @@ def tune_pid(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=Non
 
     def cost(z):
         kp, ki, kd = 10.0 ** np.asarray(z)
-        cfg = PIDConfig(kp=kp, ki=ki, kd=kd)
-        total = 0.0
-        for exp in exps.values():
-            res = run_controller('pid', cfg, params, exp, seed=seed, nominal=nominal,
-                                 deadband=DEADBAND, rate_filter=RATE_FILTER)
-            mae = float(res.mean_abs_error()[0])
-            total += mae if math.isfinite(mae) else 1e6
+        total = _tuning_cost('pid', PIDConfig(kp=kp, ki=ki, kd=kd), exps, seed, nominal, params)
         calls[0] += 1
         if progress:
             progress(f'tune-pid {calls[0]}: kp {kp:.4g} ki {ki:.4g} kd {kd:.4g} -> {total:.4f} N')
@@ -329,12 +337,7 @@ def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=No
     def cost(z):
         r1, r2, k, dz = (float(v) for v in 10.0 ** np.asarray(z))
         cfg = base.replace(r1=r1, r2=r2, k=k, dead_zone=dz)
-        total = 0.0
-        for exp in exps.values():
-            res = run_controller('afsmc', cfg, params, exp, seed=seed, nominal=nominal,
-                                 deadband=DEADBAND, rate_filter=RATE_FILTER)
-            mae = float(res.mean_abs_error()[0])
-            total += mae if math.isfinite(mae) else 1e6
+        total = _tuning_cost('afsmc', cfg, exps, seed, nominal, params)
         calls[0] += 1
         if progress:
             progress(f'tune-afsmc {calls[0]}: r1 {r1:.4g} r2 {r2:.4g} k {k:.4g} '
@@ -369,15 +372,7 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
     def cost(z):
         wc, wo, bs = (float(v) for v in 10.0 ** np.asarray(z))
         cfg = base.replace(wc=wc, wo=wo, b0_scale=bs)
-        total = 0.0
-        for exp in exps.values():
-            try:
-                res = run_controller('adrc', cfg, params, exp, seed=seed, nominal=nominal,
-                                     deadband=DEADBAND, rate_filter=RATE_FILTER)
-                mae = float(res.mean_abs_error()[0])
-            except FloatingPointError:  # a diverging trial
-                mae = math.inf
-            total += mae if math.isfinite(mae) else 1e6
+        total = _tuning_cost('adrc', cfg, exps, seed, nominal, params)
         calls[0] += 1
         if progress:
             progress(f'tune-adrc {calls[0]}: wc {wc:.4g} wo {wo:.4g} b0_scale {bs:.4g} '
