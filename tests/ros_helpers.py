@@ -50,6 +50,45 @@ def start(package: str, name: str, domain_id: int, args=(), **popen) -> subproce
     return subprocess.Popen([str(executable(package, name)), *args], env=env, **popen)
 
 
+def run(package: str, name: str, domain_id: int, args=(), timeout: float = 240.0):
+    """Run an installed executable to its end on ``domain_id``; its CompletedProcess (text)."""
+    return subprocess.run([str(executable(package, name)), *map(str, args)],
+                          env=ros_env(domain_id), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+#: ``rcl_interfaces/ParameterType`` constant and ``ParameterValue`` field of each value kind.
+PARAMETER_KINDS = {
+    'bool': ('PARAMETER_BOOL', 'bool_value'),
+    'int': ('PARAMETER_INTEGER', 'integer_value'),
+    'double': ('PARAMETER_DOUBLE', 'double_value'),
+    'str': ('PARAMETER_STRING', 'string_value'),
+    'bool[]': ('PARAMETER_BOOL_ARRAY', 'bool_array_value'),
+    'int[]': ('PARAMETER_INTEGER_ARRAY', 'integer_array_value'),
+    'double[]': ('PARAMETER_DOUBLE_ARRAY', 'double_array_value'),
+    'str[]': ('PARAMETER_STRING_ARRAY', 'string_array_value'),
+}
+
+
+def parameter_value(v, kind: str | None = None):
+    """Build the ``rcl_interfaces/ParameterValue`` ``ros2 param set`` builds for ``v``.
+
+    ``kind`` (a key of :data:`PARAMETER_KINDS`) forces the type, e.g. a string for a number
+    parameter; None takes it from ``v`` (bool, int, float, str, or a list of floats).
+    """
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    if kind is None:
+        if isinstance(v, list) and all(isinstance(x, float) for x in v):
+            kind = 'double[]'
+        else:   # bool before int: a bool is an int
+            kind = next((k for t, k in ((bool, 'bool'), (int, 'int'), (float, 'double'),
+                                        (str, 'str')) if isinstance(v, t)), None)
+        if kind is None:
+            raise TypeError(v)
+    const, field = PARAMETER_KINDS[kind]
+    return ParameterValue(type=getattr(ParameterType, const), **{field: v})
+
+
 def stop(proc: subprocess.Popen, sig: int = 2, timeout: float = 10.0) -> str:
     """Send ``sig`` (SIGINT by default), wait, kill if needed; return what the process printed."""
     if proc.poll() is None:

@@ -57,25 +57,7 @@ def _summary_line():
 
 def _pv(kind: str, v):
     """Build the ``rcl_interfaces/ParameterValue`` ``ros2 param set`` builds for ``v``."""
-    from rcl_interfaces.msg import ParameterType as T
-    from rcl_interfaces.msg import ParameterValue
-    if kind == 'bool':
-        return ParameterValue(type=T.PARAMETER_BOOL, bool_value=v)
-    if kind == 'int':
-        return ParameterValue(type=T.PARAMETER_INTEGER, integer_value=v)
-    if kind == 'double':
-        return ParameterValue(type=T.PARAMETER_DOUBLE, double_value=v)
-    if kind == 'str':
-        return ParameterValue(type=T.PARAMETER_STRING, string_value=v)
-    if kind == 'double[]':
-        return ParameterValue(type=T.PARAMETER_DOUBLE_ARRAY, double_array_value=v)
-    if kind == 'int[]':
-        return ParameterValue(type=T.PARAMETER_INTEGER_ARRAY, integer_array_value=v)
-    if kind == 'str[]':
-        return ParameterValue(type=T.PARAMETER_STRING_ARRAY, string_array_value=v)
-    if kind == 'bool[]':
-        return ParameterValue(type=T.PARAMETER_BOOL_ARRAY, bool_array_value=v)
-    raise ValueError(kind)
+    return ros_helpers.parameter_value(v, kind)
 
 
 def _stated_range(desc) -> tuple[float, float]:

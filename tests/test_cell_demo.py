@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
 
 import pytest
 import ros_helpers
@@ -12,11 +11,9 @@ pytestmark = pytest.mark.ros
 
 def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
     out = tmp_path / 'demo'
-    exe = ros_helpers.executable('flap_force_control', 'cell_demo')
-    proc = subprocess.run([str(exe), '--out', str(out), '--feed-override', '4',
-                           '--domain-id', str(domain_id), '--timeout', '90'],
-                          env=ros_helpers.ros_env(domain_id), capture_output=True, text=True,
-                          timeout=240)
+    proc = ros_helpers.run('flap_force_control', 'cell_demo', domain_id,
+                           ['--out', out, '--feed-override', '4', '--domain-id', domain_id,
+                            '--timeout', '90'], timeout=240)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['completed'] is True
@@ -55,11 +52,9 @@ def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     chain gives tens of N). Runs with I/O stalls (each named by the bridge) get the looser 15 N.
     """
     out = tmp_path / 'demo_io'
-    exe = ros_helpers.executable('flap_force_control', 'cell_demo')
-    proc = subprocess.run([str(exe), '--io', 'virtual', '--out', str(out), '--domain-id',
-                           str(domain_id), '--timeout', '120'],
-                          env=ros_helpers.ros_env(domain_id), capture_output=True, text=True,
-                          timeout=300)
+    proc = ros_helpers.run('flap_force_control', 'cell_demo', domain_id,
+                           ['--io', 'virtual', '--out', out, '--domain-id', domain_id,
+                            '--timeout', '120'], timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['completed'] is True

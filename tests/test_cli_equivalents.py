@@ -17,22 +17,8 @@ pytestmark = pytest.mark.ros
 
 
 def _value(v):
-    """Build the ``rcl_interfaces/ParameterValue`` of ``v``.
-
-    It is what ``ros2 param set`` builds from its YAML argument.
-    """
-    from rcl_interfaces.msg import ParameterType, ParameterValue
-    if isinstance(v, bool):
-        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
-    if isinstance(v, int):
-        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
-    if isinstance(v, float):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
-    if isinstance(v, str):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
-    if isinstance(v, list) and all(isinstance(x, float) for x in v):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=v)
-    raise TypeError(v)
+    """Build the ``rcl_interfaces/ParameterValue`` ``ros2 param set`` builds from its argument."""
+    return ros_helpers.parameter_value(v)
 
 
 class Cli:

@@ -109,18 +109,20 @@ class Harness:
         self.peer.destroy_node()
 
 
-@pytest.fixture
-def harness(ros_context):
-    h = Harness(ros_context, {'command_timeout': 0.5, 'diagnostics_period': 0.2})
+def _harness(context, command_timeout):
+    h = Harness(context, {'command_timeout': command_timeout, 'diagnostics_period': 0.2})
     yield h
     h.close()
+
+
+@pytest.fixture
+def harness(ros_context):
+    yield from _harness(ros_context, 0.5)
 
 
 @pytest.fixture
 def harness_100ms(ros_context):
-    h = Harness(ros_context, {'command_timeout': 0.1, 'diagnostics_period': 0.2})
-    yield h
-    h.close()
+    yield from _harness(ros_context, 0.1)
 
 
 def test_topics_carry_units_frame_and_joint(harness):
@@ -140,9 +142,7 @@ def harness_patient(ros_context):
     # command_timeout 5 s: a stall of the test process (seen once, 0.51 s, in a fresh-clone run:
     # the peer's 100 Hz commands stopped, plant_sim went safe and the force fell to 120 N) must
     # not end the 8 V hold; the watchdog itself is tested below with 0.5 s and 0.1 s
-    h = Harness(ros_context, {'command_timeout': 5.0, 'diagnostics_period': 0.2})
-    yield h
-    h.close()
+    yield from _harness(ros_context, 5.0)
 
 
 def test_force_rises_to_core_steady_state_at_8V(harness_patient):

@@ -91,11 +91,11 @@ def test_cell_demo_loads_params_files_into_the_nodes(tmp_path, domain_id):
     plant_params.write_text('/**:\n  ros__parameters:\n    params_file: "%s"\n'
                             % _hidden_plant_file(tmp_path), encoding='utf-8')
     out = tmp_path / 'demo'
-    proc = subprocess.run(
-        [str(ros_helpers.executable('flap_force_control', 'cell_demo')), '--out', str(out),
-         '--feed-override', '4', '--domain-id', str(domain_id), '--timeout', '90',
+    proc = ros_helpers.run(
+        'flap_force_control', 'cell_demo', domain_id,
+        ['--out', out, '--feed-override', '4', '--domain-id', domain_id, '--timeout', '90',
          '--params-file', f'controller:{gains}', '--params-file', f'plant_sim:{plant_params}'],
-        env=ros_helpers.ros_env(domain_id), capture_output=True, text=True, timeout=240)
+        timeout=240)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['controller'] == 'pid'  # the file's law: no --controller given
@@ -128,10 +128,9 @@ def test_cell_demo_refuses_bad_params_files(tmp_path, domain_id, item, match):
     item = item.replace('GAINS', str(gains)).replace('MISSING', str(tmp_path / 'no.yaml'))
     item = item.replace('PLANT', str(plant))
     out = tmp_path / 'demo'
-    proc = subprocess.run(
-        [str(ros_helpers.executable('flap_force_control', 'cell_demo')), '--out', str(out),
-         '--domain-id', str(domain_id), '--params-file', item],
-        env=ros_helpers.ros_env(domain_id), capture_output=True, text=True, timeout=60)
+    proc = ros_helpers.run('flap_force_control', 'cell_demo', domain_id,
+                           ['--out', out, '--domain-id', domain_id, '--params-file', item],
+                           timeout=60)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and match in lines[0], proc.stderr
