@@ -218,8 +218,15 @@ def test_tare_removes_offset_and_is_refused_while_engaged(rig):
     assert rig.spin(fut.done, 5)
     assert fut.result().success, fut.result().message
     assert abs(rig.node.tare_offset - 3.0) < 1e-9
+    # states published before the tare may still be in flight: judge only those stamped after it
+    tared_at = rig.node.get_clock().now().nanoseconds
+
+    def stamp(st):
+        return st.header.stamp.sec * 1_000_000_000 + st.header.stamp.nanosec
+
     rig.setpoint(20.0)
     assert rig.spin(lambda: rig.node.last_mode in ('approach', 'ramp'), 5)
+    assert rig.spin(lambda: rig.states and stamp(rig.states[-1]) > tared_at, 2)
     assert abs(rig.states[-1].measured) < 1e-9
     fut = client.call_async(Trigger.Request())
     assert rig.spin(fut.done, 5)

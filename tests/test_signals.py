@@ -36,6 +36,7 @@ CASES = {
 @pytest.fixture
 def watcher(ros_context):
     """Yield a test node (outside the group, never signalled) that keeps every valve_command."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
@@ -44,12 +45,21 @@ def watcher(ros_context):
 
     node = Node('signals_watcher', context=ros_context)
     seen = []
+    recorded = [0]   # the recorder's own 'received /valve_command' count, from its /diagnostics
+
+    def on_diag(arr):
+        for st in arr.status:
+            if st.name.endswith(': recorder'):
+                vals = {kv.key: kv.value for kv in st.values}
+                recorded[0] = max(recorded[0], int(vals.get('received /valve_command', 0)))
+
     node.create_subscription(ValveCommand, 'valve_command', seen.append,
                              QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100,
                                         reliability=QoSReliabilityPolicy.BEST_EFFORT))
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)
-    yield ex, seen
+    yield ex, seen, recorded
     ex.shutdown()
     node.destroy_node()
 
@@ -72,7 +82,7 @@ def _start_group(tmp_path, domain_id):
 
 @pytest.mark.parametrize('case', list(CASES))
 def test_group_signals_stop_every_node_cleanly(case, tmp_path, domain_id, watcher):
-    ex, seen = watcher
+    ex, seen, recorded = watcher
     pgid, procs = _start_group(tmp_path, domain_id)
     try:
         # The loop runs: the controller is past its wait (force and setpoint arrived) and commands.
@@ -80,9 +90,10 @@ def test_group_signals_stop_every_node_cleanly(case, tmp_path, domain_id, watche
             'the loop never closed: ' + ' | '.join(
                 (tmp_path / f'{n}.log').read_text()[-800:] for n, _ in procs)
         assert all(p.poll() is None for _, p in procs), [(n, p.returncode) for n, p in procs]
-        rec_log = tmp_path / 'recorder.log'
-        ros_helpers.spin_until(ex, lambda: 'recording' in rec_log.read_text(), 5)
-        ros_helpers.spin_until(ex, lambda: False, 0.5)
+        # the recorder has matched the controller's publisher and records its commands (its
+        # diagnostics say so; a loaded machine can take a second or more to match one publisher
+        # after it logged 'recording', while other topics already arrive)
+        assert ros_helpers.spin_until(ex, lambda: recorded[0] >= 150, 20), recorded
         for sig, pause in CASES[case]:
             os.killpg(pgid, sig)
             if pause:

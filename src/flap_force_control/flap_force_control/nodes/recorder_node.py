@@ -313,6 +313,11 @@ class Recorder(Node):
         status.message = (f'{lost} message(s) could not be written' if lost
                           else f'recording into {self.bag_path}')
         status.values = [KeyValue(key=k, value=str(v)) for k, v in st.items()]
+        # per topic: a topic whose publisher is not (yet) matched shows 0 here, or is missing
+        status.values += [KeyValue(key=f'received {t}', value=str(n))
+                          for t, n in sorted(self.received.items())]
+        status.values += [KeyValue(key=f'waiting for {t}', value='not on the graph yet')
+                          for t in sorted(self._pending)]
         if self._last_error:
             status.values.append(KeyValue(key='last_error', value=self._last_error))
         arr = DiagnosticArray()
