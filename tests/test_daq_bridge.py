@@ -20,6 +20,10 @@ from flap_force_sim.modbus_io import free_port
 pytestmark = pytest.mark.ros
 
 
+def _ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 class Observer:
     def __init__(self, context):
         from diagnostic_msgs.msg import DiagnosticArray
@@ -33,14 +37,21 @@ class Observer:
         self.force = []
         self.cmds = []
         self.diag = {}
-        self.node.create_subscription(WrenchStamped, 'force', lambda m: self.force.append(
-            (time.monotonic(), m.wrench.force.z)), rc.SENSOR_QOS)
+        self.force_stamps = set()
+        self.applied = []
+        self.node.create_subscription(WrenchStamped, 'force', self._on_force, rc.SENSOR_QOS)
+        self.node.create_subscription(ValveCommand, 'valve_applied', lambda m: self.applied.append(
+            (_ns(m), m.voltage, m.safe_state, m.fault)), rc.SENSOR_QOS)
         self.node.create_subscription(ValveCommand, 'valve_command', lambda m: self.cmds.append(
             (time.monotonic(), m.voltage, m.safe_state)), rc.SENSOR_QOS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
         self.pub = self.node.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
         self.ForceSetpoint = ForceSetpoint
+
+    def _on_force(self, m):
+        self.force.append((time.monotonic(), m.wrench.force.z))
+        self.force_stamps.add(_ns(m))
 
     def _on_diag(self, msg):
         for st in msg.status:
@@ -94,6 +105,14 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
               f'{len(err)} samples')
         assert len(err) > 200 and mae < 2.0
         assert obs.level('daq_bridge: link') == 0
+        # valve_applied: what each exchange wrote, stamped as the samples it read; the voltages
+        # are the controller's own commands (passed through unchanged)
+        active = [a for a in obs.applied[-500:] if not a[2]]
+        assert len(active) > 200, obs.applied[-5:]
+        commanded = {v for _, v, safe in obs.cmds if not safe}
+        assert sum(a[1] in commanded for a in active) >= 0.95 * len(active)
+        assert sum(a[0] in obs.force_stamps for a in active) >= 0.95 * len(active)
+        assert all(a[3] == '' for a in active)
 
         # the module goes away: the bridge reports it, the controller goes safe, nothing crashes
         out = rh.stop(procs.pop('virtual_io'))
@@ -105,6 +124,9 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
         assert rh.spin_until(ex, lambda: obs.cmds and obs.cmds[-1][2], 5.0), 'command not safe'
         rh.spin_until(ex, lambda: False, 1.0)
         assert len(obs.force) - n_force < 5, 'force published without a module'
+        n_applied = len(obs.applied)
+        rh.spin_until(ex, lambda: False, 0.5)
+        assert len(obs.applied) - n_applied < 3, 'valve_applied published without a module'
         for name, p in procs.items():
             assert p.poll() is None, f'{name} died: {p.stdout.read()}'
 

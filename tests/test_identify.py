@@ -125,6 +125,28 @@ def test_replay_of_the_true_plant_matches_to_the_noise(cell):
         assert rms < 0.3, (window, rms)   # sensor noise 0.1 N; re-starts cost a little
 
 
+def test_valve_applied_gives_the_valve_sides_timing_through_jittered_commands(tmp_path, cell):
+    # The controller's stamps jitter against the tick that took each command (transport and
+    # scheduling, +-1 ms here); the valve side's own record (valve_applied) does not. The fit's
+    # input comes from valve_applied where the bag has it, and the true plant then replays the
+    # bag as well as a bag with exact command stamps.
+    hp, train, _ = cell
+    topics = ('force', 'valve_command', 'chamber_pressure', 'cylinder_state')
+    ident.write_bag(tmp_path / 'cmd', train, topics=topics, jitter=2e-3, seed=7)
+    ident.write_bag(tmp_path / 'app', train, topics=topics + ('valve_applied',), jitter=2e-3,
+                    seed=7)
+    rec_c, rec_a = ident.load_bag(tmp_path / 'cmd'), ident.load_bag(tmp_path / 'app')
+    assert rec_c.command_source == 'valve_command' and rec_a.command_source == 'valve_applied'
+    np.testing.assert_allclose(rec_a.command_t - rec_a.command_t[0],
+                               train.command_t - train.command_t[0], atol=1e-6)
+    rms_c = min(ident.rms_error(hp, ident.prepare(rec_c, lead=lead), 0.5)
+                for lead in ident.LEADS)
+    rms_a = ident.rms_error(hp, ident.prepare(rec_a), 0.5)
+    exact = ident.rms_error(hp, ident.prepare(train), 0.5)
+    assert rms_a < exact + 0.02, (rms_a, exact)
+    assert rms_a < 0.8 * rms_c, (rms_a, rms_c)
+
+
 # ------------------------------------------------------------------------------------ refusals
 def _flat_recording(duration=20.0, u=5.25, force=60.0):
     t = np.arange(int(duration * 1000)) * 1e-3

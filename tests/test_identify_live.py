@@ -8,7 +8,15 @@ overlapping its end, a validation bag of the same run (later excitation levels).
 ``identify_plant`` fits the training bag and checks the validation bag: the fitted model must
 predict its force within 0.5 N RMS and within a third of the default model's error.
 
-Measured (2026-12-15, this 2-core machine shared with other work, hidden draw of seed 5):
+The bags carry ``valve_applied`` (the recorder's default topics), and the fit's input comes from
+it: the valve side's own timing. Measured with it (2026-12-15 10:55, load average about 4, the
+training bag recorded while plant_sim was starved: 415 samples/s, 55 % of its samples outside
+stalls): validation 0.195 N fitted against 13.5 N for the default model; the true hidden model
+replayed the validation bag at 0.198 N from ``valve_applied`` and at 0.315 N from the
+``valve_command`` stamps (best of the command timings tried).
+
+Before ``valve_applied`` (2026-12-15, this 2-core machine shared with other work, hidden draw
+of seed 5):
 three passing runs of 65-123 s wall (about 35 s recording, the rest the fit); the one whose
 figures were printed: validation RMS 0.25 N fitted against 13.2 N for the default model, 94-96 %
 of the samples used (the rest inside stalls of the recorded loop). An earlier trial (20 s + 14 s
@@ -93,15 +101,22 @@ def test_identify_plant_on_bags_recorded_through_the_nodes(tmp_path, domain_id, 
             f'{r["train"]}; validation {r["validation"]}')
     print(info)
     v = r['validation']
-    # The loop's own timing jitter sets a floor: the true hidden model, replayed the same way on
-    # the same validation bag, is the best any fit can do (0.36-0.57 N seen on a loaded machine;
-    # a fresh-clone run gave the fit 0.84 N). The fit must reach 0.5 N or come within 1.5x of
-    # that floor; the ROS-free test_identify holds the strict 0.5 N on synthetic bags.
+    # The fit replays valve_applied (plant_sim's record of what it integrated and from when), so
+    # the loop's timing jitter between the controller's stamps and plant_sim's ticks no longer
+    # sets a floor: the issue's 0.5 N holds as it stands. (Replayed from the valve_command stamps
+    # instead, the true hidden model itself gave 0.36-0.84 N on loaded runs, printed below.)
     from flap_force_control import identify as ident
+    assert r['fit']['command_source'] == 'valve_applied', r['fit']
+    win = r['fit']['window_s']
     dv = ident.prepare(ident.load_bag(str(val)), lead=r['fit']['lead_periods'])
-    floor = ident.rms_error(hp, dv, r['fit']['window_s'])
-    print(f'validation: fitted {v["rms_error"]:.3f} N, true hidden model {floor:.3f} N')
-    assert v['rms_error'] < max(0.5, 1.5 * floor), (floor, info)
+    floor = ident.rms_error(hp, dv, win)
+    # the same bag replayed from the controller's stamps instead (the best command timing)
+    rc = ident.load_bag(str(val), use_applied=False)
+    floor_cmd = min(ident.rms_error(hp, ident.prepare(rc, lead=lead), win)
+                    for lead in ident.LEADS)
+    print(f'validation: fitted {v["rms_error"]:.3f} N, true hidden model {floor:.3f} N '
+          f'(from valve_command stamps: {floor_cmd:.3f} N)')
+    assert v['rms_error'] < 0.5, (floor, floor_cmd, info)
     assert v['rms_error'] < v['nominal_rms_error'] / 3.0, info
     # the supply and the dead band's upper edge are recovered (bag with chamber_pressure)
     np.testing.assert_allclose(r['parameters']['p_supply']['value'], hp.p_supply, rtol=0.05,

@@ -16,6 +16,7 @@ from flap_force_sim.plant_sim_core import (
     SETTER_PARAMS,
     SPECS,
     SPECS_BY_NAME,
+    applied_fault,
     catch_up,
     check_node_values,
     new_stats,
@@ -119,3 +120,12 @@ def test_params_file(tmp_path):
     path.write_text('mass: -1.0\n')
     with pytest.raises(ValueError, match='params_file: .*mass'):
         params_from_file(str(path))
+
+
+@pytest.mark.parametrize('state, command_fault, expected', [
+    ('active', '', ''), ('active', 'ignored', ''), ('waiting', '', 'waiting'),
+    ('commanded_safe', 'stale_force', 'stale_force'), ('commanded_safe', '', 'commanded_safe'),
+    ('timeout', '', 'command_timeout'), ('bad_command', 'non-finite voltage nan', 'bad_command'),
+])
+def test_applied_fault_names_why_the_valve_is_safe(state, command_fault, expected):
+    assert applied_fault(state, command_fault) == expected

@@ -52,7 +52,9 @@ class Harness:
         params = [Parameter(k, value=v) for k, v in dict(overrides).items()]
         self.node = PlantSimNode(context=context, parameter_overrides=params)
         self.peer = Node('plant_sim_test_peer', context=context)
-        self.force, self.pressure, self.cyl, self.diag = [], [], [], []
+        self.force, self.pressure, self.cyl, self.diag, self.applied = [], [], [], [], []
+        self.peer.create_subscription(ValveCommand, 'valve_applied', self.applied.append,
+                                      rc.SENSOR_QOS)
         self.peer.create_subscription(WrenchStamped, 'force', self.force.append, rc.SENSOR_QOS)
         self.peer.create_subscription(FluidPressure, 'chamber_pressure', self.pressure.append,
                                       rc.SENSOR_QOS)
@@ -200,6 +202,38 @@ def test_watchdog_applies_safe_state_and_resumes(harness_100ms):
     n = len(h.diag)
     assert h.spin_until(lambda: len(h.diag) > n and h.statuses('valve')[-1].level == b'\x00', 5)
     assert h.node.stats['timeouts'] >= 1
+
+
+def test_valve_applied_tells_what_the_valve_got_and_from_when(harness):
+    from flap_force_msgs.msg import ValveCommand
+
+    def ns(msg):
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    h = harness
+    # before the first command: the safe state, named 'waiting'
+    assert h.spin_until(lambda: h.applied, 5)
+    assert h.applied[-1].safe_state and h.applied[-1].fault == 'waiting'
+    assert h.applied[-1].voltage == 0.0
+    h.voltage = 8.0
+    assert h.spin_until(lambda: h.applied and not h.applied[-1].safe_state, 5)
+    n, m = len(h.applied), len(h.force)
+    assert h.spin_until(lambda: len(h.applied) > n + 50 and len(h.force) > m + 50, 5)
+    active = [a for a in h.applied[n:] if not a.safe_state]
+    assert active and all(a.voltage == 8.0 and a.fault == '' for a in active)
+    # each one is stamped at a tick: where the interval it was integrated over begins, the
+    # stamp of the force sample one tick before the one it produced
+    force_stamps = {ns(f) for f in h.force}
+    got = [ns(a) for a in h.applied[n:]]
+    assert sum(t in force_stamps for t in got) >= 0.9 * len(got)
+    assert np.all(np.diff(got) > 0)
+    # commanded safe: the controller's fault name travels on
+    h.voltage = None
+    cmd = ValveCommand()
+    cmd.voltage, cmd.safe_state, cmd.fault = 9.0, True, 'stale_force'
+    h.cmd_pub.publish(cmd)
+    assert h.spin_until(lambda: h.applied and h.applied[-1].fault == 'stale_force', 5)
+    assert h.applied[-1].safe_state and h.applied[-1].voltage == 0.0
 
 
 def test_safe_state_and_non_finite_commands(harness):

@@ -6,7 +6,7 @@
 # node's namespace.
 /**:
   ros__parameters:
-    topics: ["force", "chamber_pressure", "cylinder_state", "valve_command", "force_setpoint", "controller_state", "metrics", "/diagnostics", "joint_states"]  # (read only)
+    topics: ["force", "chamber_pressure", "cylinder_state", "valve_command", "valve_applied", "force_setpoint", "controller_state", "metrics", "/diagnostics", "joint_states"]  # (read only)
     latched_topics: ["force_setpoint"]        # (read only)
     output: ""                                # (read only)
     storage: "mcap"                           # one of mcap|sqlite3 (read only)

@@ -53,6 +53,7 @@ CONTRACT_TYPES: Dict[str, str] = {
     'chamber_pressure': 'sensor_msgs/msg/FluidPressure',
     'cylinder_state': 'sensor_msgs/msg/JointState',
     'valve_command': 'flap_force_msgs/msg/ValveCommand',
+    'valve_applied': 'flap_force_msgs/msg/ValveCommand',
     'force_setpoint': 'flap_force_msgs/msg/ForceSetpoint',
     'controller_state': 'flap_force_msgs/msg/ControllerState',
     'metrics': 'flap_force_msgs/msg/TrackingMetrics',

@@ -9,6 +9,10 @@ Method (output error, one replay per evaluation):
 
 1. :func:`load_bag` reads ``valve_command`` and ``force`` (needed), ``chamber_pressure`` and
    ``cylinder_state`` (used when present) with :func:`flap_force_control.bagio.open_reader`;
+   where the bag holds ``valve_applied`` (what plant_sim and the daq_bridge applied to the
+   valve, stamped when it began to act) that is the input instead of ``valve_command``: it
+   carries the valve side's true timing, without the transport and scheduling jitter between the
+   controller's stamp and the moment the valve side took the command;
    :func:`prepare` puts the command on a uniform grid of the control period (zero-order hold,
    as the valve side applies it; a ``safe_state`` command or a gap longer than the valve
    watchdog's ``command_timeout`` is the valve's safe state ``u_min``).
@@ -132,6 +136,9 @@ class Recording:
         Chamber pressure, absolute [s], [Pa] (None without ``chamber_pressure``).
     position_t, position, velocity : ndarray or None
         Slide position and velocity from ``cylinder_state`` [s], [m], [m/s].
+    command_source : str
+        Topic the commands come from: ``'valve_applied'`` (the valve side's record of what it
+        applied and when) or ``'valve_command'`` (the controller's commands).
     """
 
     path: str
@@ -145,6 +152,7 @@ class Recording:
     position_t: Optional[np.ndarray] = None
     position: Optional[np.ndarray] = None
     velocity: Optional[np.ndarray] = None
+    command_source: str = 'valve_command'
 
     @property
     def has_pressure(self) -> bool:
@@ -162,7 +170,7 @@ def _stamp(msg) -> float:
     return int(st.sec) + int(st.nanosec) * 1e-9
 
 
-def load_bag(path, namespace: str = '') -> Recording:
+def load_bag(path, namespace: str = '', use_applied: bool = True) -> Recording:
     """Read the topics the identification uses from one bag.
 
     Parameters
@@ -171,6 +179,9 @@ def load_bag(path, namespace: str = '') -> Recording:
         Bag directory or ``.mcap``/``.db3`` file.
     namespace : str
         Namespace of the contract topics.
+    use_applied : bool
+        Take the commands from ``valve_applied`` where the bag has it (default); False: always
+        from ``valve_command``.
 
     Returns
     -------
@@ -191,7 +202,8 @@ def load_bag(path, namespace: str = '') -> Recording:
         raise IdentificationError(' '.join(str(err).split())) from None
     try:
         names = {k: find_topic(reader, k, namespace)
-                 for k in ('force', 'valve_command', 'chamber_pressure', 'cylinder_state')}
+                 for k in ('force', 'valve_command', 'valve_applied', 'chamber_pressure',
+                           'cylinder_state')}
         missing = [k for k in ('force', 'valve_command') if names[k] is None]
         if missing:
             have = ', '.join(sorted(reader.topics)) or '(none)'
@@ -208,7 +220,7 @@ def load_bag(path, namespace: str = '') -> Recording:
                 t = _stamp(msg)
                 if k == 'force':
                     data[k].append((t, float(msg.wrench.force.z)))
-                elif k == 'valve_command':
+                elif k in ('valve_command', 'valve_applied'):
                     data[k].append((t, float(msg.voltage), bool(msg.safe_state)))
                 elif k == 'chamber_pressure':
                     data[k].append((t, float(msg.fluid_pressure)))
@@ -231,9 +243,12 @@ def load_bag(path, namespace: str = '') -> Recording:
         a = np.array(sorted(data[k]), dtype=float)
         return a if a.size else None
 
-    f, c, p, s = arr('force'), arr('valve_command'), arr('chamber_pressure'), arr('cylinder_state')
+    source = ('valve_applied' if use_applied and len(data['valve_applied']) >= 2
+              else 'valve_command')
+    f, c, p, s = arr('force'), arr(source), arr('chamber_pressure'), arr('cylinder_state')
     t0 = f[0, 0]
-    rec = Recording(str(path), f[:, 0] - t0, f[:, 1], c[:, 0] - t0, c[:, 1], c[:, 2] > 0.5)
+    rec = Recording(str(path), f[:, 0] - t0, f[:, 1], c[:, 0] - t0, c[:, 1], c[:, 2] > 0.5,
+                    command_source=source)
     if p is not None and len(p) > 1:
         rec.pressure_t, rec.pressure = p[:, 0] - t0, p[:, 1]
     if s is not None and len(s) > 1:
@@ -1132,7 +1147,7 @@ def record_closed_loop(params: PlantParams, profile, duration: float, seed: int 
 def write_bag(path, rec: Recording, topics: Sequence[str] = ('force', 'valve_command',
                                                              'chamber_pressure',
                                                              'cylinder_state'),
-              latency: float = 3e-4) -> None:
+              latency: float = 3e-4, jitter: float = 0.0, seed: int = 0) -> None:
     """Write a recording as a rosbag2 bag (mcap) with the contract's topics and types.
 
     Parameters
@@ -1141,9 +1156,18 @@ def write_bag(path, rec: Recording, topics: Sequence[str] = ('force', 'valve_com
         Bag directory to create.
     rec : Recording
     topics : sequence of str
-        Which of the four topics to write.
+        Which topics to write: ``force``, ``valve_command``, ``chamber_pressure``,
+        ``cylinder_state`` and ``valve_applied`` (the commands at their true timing
+        ``rec.command_t``, as the valve side records what it applied).
     latency : float
-        Added to the command stamps, as a controller stamps a command after its sample [s].
+        Added to the ``valve_command`` stamps, as a controller stamps a command after its
+        sample [s].
+    jitter : float
+        Spread of the ``valve_command`` stamps against the true timing: each is moved by a
+        uniform random amount in ``[-jitter/2, jitter/2]`` [s] (the transport and scheduling
+        jitter between the controller's stamp and the valve side's tick).
+    seed : int
+        Seed of that jitter.
     """
     from .bagio import CONTRACT_TYPES, BagWriter, make_typestore
 
@@ -1177,10 +1201,14 @@ def write_bag(path, rec: Recording, topics: Sequence[str] = ('force', 'valve_com
             w.write('/cylinder_state', ns, ser(T['sensor_msgs/msg/JointState'](
                 header=h, name=['spindle_slide'], position=np.array([rec.position[k]]),
                 velocity=np.array([rec.velocity[k]]), effort=np.zeros(0))))
-    if 'valve_command' in topics:
+    shift = np.random.default_rng(seed).uniform(-0.5, 0.5, rec.command.size) * jitter
+    for name, stamps in (('valve_command', rec.command_t + latency + shift),
+                         ('valve_applied', rec.command_t)):
+        if name not in topics:
+            continue
         for k in range(rec.command.size):
-            ns, h = hdr(rec.command_t[k] + latency)
-            w.write('/valve_command', ns, ser(T['flap_force_msgs/msg/ValveCommand'](
+            ns, h = hdr(stamps[k])
+            w.write('/' + name, ns, ser(T['flap_force_msgs/msg/ValveCommand'](
                 header=h, voltage=float(rec.command[k]), limited=False,
                 safe_state=bool(rec.safe[k]), fault='')))
     w.close()

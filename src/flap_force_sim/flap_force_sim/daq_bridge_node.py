@@ -12,6 +12,10 @@ and response):
   resolution [Pa^2];
 * ``cylinder_state`` (``sensor_msgs/JointState``): joint ``spindle_slide``, position [m] and its
   finite-difference velocity [m/s], only where the profile wires a position sensor;
+* ``valve_applied`` (``flap_force_msgs/ValveCommand``): the voltage this exchange wrote to the
+  valve output, stamped as the samples it read (the output holds it until the next exchange);
+  ``safe_state`` set, with the reason in ``fault``, when the written voltage is the safe state.
+  What the commissioning fit (``identify_plant``) replays: the cell's true input timing;
 * ``/diagnostics``: link (fault name, counts, reconnects), valve command, timing.
 
 The register map and scaling come from a YAML I/O profile (``profile``: a shipped name or a path;
@@ -47,6 +51,7 @@ from flap_force_msgs.msg import ValveCommand
 
 from . import daq
 from .modbus_io import BridgeLoop, ModbusLink
+from .plant_sim_core import applied_fault
 
 __all__ = ['DaqBridgeNode', 'SPECS', 'main', 'command_voltage']
 
@@ -132,6 +137,7 @@ class DaqBridgeNode(Node):
         self.pub_pressure = self.create_publisher(FluidPressure, 'chamber_pressure', qos)
         self.pub_cyl = (self.create_publisher(JointState, 'cylinder_state', qos)
                         if self.profile.has_position else None)
+        self.pub_applied = self.create_publisher(ValveCommand, 'valve_applied', qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
         self.create_subscription(ValveCommand, 'valve_command', self._on_command, qos)
         pch = self.profile.channel('pressure')
@@ -184,6 +190,16 @@ class DaqBridgeNode(Node):
         vals = decoded.values
         self.stats['withheld'] += len(decoded.faults)
         try:
+            a = ValveCommand()
+            a.header.stamp.sec, a.header.stamp.nanosec = sec, nsec
+            a.header.frame_id = self.frame_id
+            a.voltage = float(self.loop.written_volts)
+            with self._lock:
+                state, cmd_fault = self.valve_state, self._cmd_fault
+            link_fault = self.loop.written_fault
+            a.safe_state = bool(link_fault) or state != 'active'
+            a.fault = link_fault or applied_fault(state, cmd_fault)
+            self.pub_applied.publish(a)
             if 'force' in vals:
                 m = WrenchStamped()
                 m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec

@@ -307,7 +307,8 @@ class BridgeLoop:
         self.next_retry = 0.0        # monotonic time of the next connection attempt
         self._last_raw = None
         self._raw_since = 0.0
-        self.written_volts = math.nan
+        self.written_volts = math.nan  # voltage of the last exchange that came back [V]
+        self.written_fault = ''         # link fault that held that output safe ('' none)
 
     # ----------------------------------------------------------------------- control
     def start(self) -> None:
@@ -378,7 +379,8 @@ class BridgeLoop:
 
     def _period(self) -> None:
         volts = self.command()
-        if self.fault:
+        written_fault = self.fault   # the output is held safe for this link fault ('' none)
+        if written_fault:
             volts = self.profile.output.safe_voltage
         block = self.profile.output_block(volts)
         t0 = self.clock_ns()
@@ -405,6 +407,7 @@ class BridgeLoop:
             return
         rtt = time.perf_counter() - m0
         self.written_volts = volts
+        self.written_fault = written_fault
         st = self.stats
         st['exchanges'] += 1
         st['rtt_sum'] += rtt

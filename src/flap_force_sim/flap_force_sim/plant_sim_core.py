@@ -20,7 +20,8 @@ from .params import PlantParams
 
 __all__ = ['SPECS', 'SPECS_BY_NAME', 'PHYSICAL', 'SETTER_PARAMS', 'REBUILD_PARAMS',
            'params_from_file', 'plant_params_from_values', 'specs_for', 'check_node_values',
-           'new_stats', 'catch_up', 'valve_command', 'FAULT_PARAMS', 'Faults', 'holding_voltage']
+           'new_stats', 'catch_up', 'valve_command', 'applied_fault', 'FAULT_PARAMS', 'Faults',
+           'holding_voltage']
 
 _D = PlantParams()
 
@@ -203,6 +204,22 @@ def valve_command(voltage: float, safe_state: bool, fault: str, u_safe: float):
     if safe_state:
         return u_safe, 'commanded_safe', fault
     return voltage, 'active', ''
+
+
+def applied_fault(valve_state: str, command_fault: str = '') -> str:
+    """``fault`` text of a ``valve_applied`` message for a valve state ('' while ``active``).
+
+    ``commanded_safe`` carries the controller's own fault name (``valve_state`` when it gave
+    none), ``timeout`` is ``command_timeout``, the others (``waiting``, ``bad_command``) their
+    state's name.
+    """
+    if valve_state == 'active':
+        return ''
+    if valve_state == 'commanded_safe':
+        return command_fault or valve_state
+    if valve_state == 'timeout':
+        return 'command_timeout'
+    return valve_state
 
 
 def holding_voltage(params: PlantParams, valve_area: float) -> float:

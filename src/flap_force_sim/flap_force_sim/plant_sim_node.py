@@ -10,6 +10,12 @@ publishes what the cell's sensors would report:
   variance of the simulated pressure noise [Pa^2];
 * ``cylinder_state`` (``sensor_msgs/JointState``): one prismatic joint ``spindle_slide``, position
   [m] and velocity [m/s];
+* ``valve_applied`` (``flap_force_msgs/ValveCommand``): the voltage the valve side applied, stamped
+  when it began to act: each tick integrates the interval since the previous tick with the voltage
+  held then, so the message is stamped at the previous tick (the force sample's stamp one tick
+  earlier); ``safe_state`` set, with the reason in ``fault``, while the valve is held safe. What
+  the commissioning fit replays (``identify_plant``): the true input timing, without the transport
+  and scheduling jitter between the controller's stamp and the tick that took the command;
 * ``/diagnostics`` about once per ``diagnostics_period`` and at once on a valve fault.
 
 Wall-clock stepping with bounded catch-up: a tick integrates
@@ -135,6 +141,7 @@ class PlantSimNode(Node):
         self.pub_force = self.create_publisher(WrenchStamped, 'force', qos)
         self.pub_pressure = self.create_publisher(FluidPressure, 'chamber_pressure', qos)
         self.pub_cyl = self.create_publisher(JointState, 'cylinder_state', qos)
+        self.pub_applied = self.create_publisher(ValveCommand, 'valve_applied', qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
         self.create_subscription(ValveCommand, 'valve_command', self._on_command, qos)
         self.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint,
@@ -149,6 +156,9 @@ class PlantSimNode(Node):
         self._msg_cyl = JointState()
         self._msg_cyl.header.frame_id = self.frame_id
         self._msg_cyl.name = [SLIDE_JOINT]
+        self._msg_applied = ValveCommand()
+        self._msg_applied.header.frame_id = self.frame_id
+        self._prev_stamp = None        # stamp of the previous tick (start of this tick's interval)
 
         self._last_wall = time.monotonic()
         self._wall0 = self._last_wall
@@ -294,6 +304,7 @@ class PlantSimNode(Node):
         self._last_wall = time.monotonic()
         self._wall0 = self._last_wall
         self._plant_t0 = self.plant.time
+        self._prev_stamp = None
         response.success = True
         response.message = (f'plant at rest, {self.values["initial_gap"]} m from the surface, '
                             f'valve exhausted')
@@ -364,6 +375,14 @@ class PlantSimNode(Node):
         c.position = [float(m.position[0])]
         c.velocity = [float(m.velocity[0])]
         self.pub_cyl.publish(c)
+        if self._prev_stamp is not None:
+            a = self._msg_applied
+            a.header.stamp = self._prev_stamp
+            a.voltage = float(self._u_cmd)
+            a.safe_state = self.valve_state != 'active'
+            a.fault = core.applied_fault(self.valve_state, self._cmd_fault)
+            self.pub_applied.publish(a)
+        self._prev_stamp = stamp
 
     # ------------------------------------------------------------------------------ diagnostics
     def _valve_status(self):

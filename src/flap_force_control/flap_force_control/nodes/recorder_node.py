@@ -60,8 +60,8 @@ class RecorderConfig(ConfigMixin):
     """
 
     topics: tuple = ('force', 'chamber_pressure', 'cylinder_state', 'valve_command',
-                     'force_setpoint', 'controller_state', 'metrics', '/diagnostics',
-                     'joint_states')
+                     'valve_applied', 'force_setpoint', 'controller_state', 'metrics',
+                     '/diagnostics', 'joint_states')
     latched_topics: tuple = ('force_setpoint',)
     output: str = ''
     storage: str = 'mcap'
