@@ -146,6 +146,9 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.separate_g', 'Separate g estimates for intake and exhaust.'),
         S('afsmc.freeze_when_limited', 'Stop adapting while the command is clipped.'),
         S('afsmc.transfer_time', 'Bumpless-transfer blend-out time.', 's', 1e-4, 10.0),
+        S('afsmc.observer_bandwidth', 'AFSMC disturbance observer: an ESO on the force '
+          "estimating the fuzzy model's residual d = x'' - f_hat - g_hat u, added to the "
+          'equivalent control (three poles at -observer_bandwidth; 0: off).', 'rad/s', 0.0, 1e5),
     ], 'adrc': [
         S('adrc.wc', 'ADRC controller bandwidth (kp = wc^2, kd = 2 wc).', 'rad/s', 0.1, 1e5),
         S('adrc.wo', 'ADRC observer bandwidth (three ESO poles at -wo).', 'rad/s', 0.1, 1e6),

@@ -44,11 +44,34 @@ Robustness modifications (all optional, documented per field of :class:`AFSMCCon
   (``R - f_hat >= 0``) and one for the exhaust port; the pneumatic valve's gains differ
   by up to about 2.4x.
 
+Disturbance observer (``observer_bandwidth`` ``w_o > 0``; 0 = off, the paper's law): an
+extended state observer on the measured force estimates the residual of the fuzzy model,
+``d = x'' - f_hat - g_hat u``, with the model ``x'' = f_hat + g_hat u + d``:
+
+.. math::
+
+    \dot z_1 = z_2 + \beta_1 (y - z_1), \quad
+    \dot z_2 = z_3 + \hat f + \hat g u_a + \beta_2 (y - z_1), \quad
+    \dot z_3 = \beta_3 (y - z_1),
+
+discretised as ADRC's ``"zoh"`` current ESO (:func:`.adrc.eso_gains`: the three error poles
+at ``exp(-w_o h)``), with ``u_a`` the applied (limited) effort of the previous update
+(anti-windup) and ``g_hat`` of its port. The law becomes ``u = (R - f_hat - z_3) / g_hat``
+(the port chosen by the sign of ``R - f_hat - z_3``) and the output's ``f_hat`` reports
+``f_hat + z_3``. ``z_3`` is held while ``|s| > adapt_limit`` (the reaching phase of a large
+step, where the adaptation is off too; measured: the step's error grows less with it). The
+adaptive laws are unchanged (driven by ``s``). Start: ``z_1 = y``, ``z_2 = y'``, ``z_3 = 0``
+(the fuzzy model is the nominal one). Take-over: as ADRC's, the observer restarts from the
+measurement with ``z_3 = R - f_hat - g_hat u_prev``, so the first command equals the previous
+law's last one and the observer removes the offset at its own bandwidth (``transfer_time`` is
+not used then).
+
 Initial parameters: ``theta_f0[l] = f_nom(z_l)`` at the rule centres ``z_l`` (for error inputs
 at ``x = operating_point + e_l``), ``theta_g0 = g_intake`` / ``g_exhaust`` (their mean for a
 single ``g``). Discrete time: forward Euler of the adaptive laws at the control period.
 
-Bumpless take-over: a decaying offset (see :meth:`Controller._blend`).
+Bumpless take-over: a decaying offset (see :meth:`Controller._blend`); with the disturbance
+observer, through ``z_3`` (above).
 """
 
 from __future__ import annotations
@@ -60,9 +83,10 @@ import numpy as np
 
 from flap_force_common.config import check_finite, check_nonnegative, check_positive, first_reason
 
+from .adrc import eso_gains
 from .base import NominalModel
 from .fuzzy import FuzzySystem
-from .smc import SlidingModeConfig, SlidingModeController
+from .smc import SlidingModeConfig, SlidingModeController, reaching_law
 
 __all__ = ['AFSMCConfig', 'AFSMCController', 'BACKENDS', 'prepare_scalar_kernels']
 
@@ -133,10 +157,14 @@ class AFSMCConfig(SlidingModeConfig):
     freeze_when_limited: bool = True  # stop adapting while the command is clipped
     law: str = 'corrected'  # "corrected" (+r1, +r2) or "printed" (the paper's signs; demo only)
     transfer_time: float = 0.05  # bumpless-transfer blend-out time [s]
+    # disturbance observer: an ESO on the measured force estimating d = x'' - f_hat - g_hat u,
+    # added to the equivalent control; its three poles at -observer_bandwidth; 0: off
+    observer_bandwidth: float = 0.0  # [rad/s]
 
     def validate(self) -> str | None:
         r = first_reason(
             super().validate(),
+            check_nonnegative('observer_bandwidth', self.observer_bandwidth),
             check_nonnegative('r1', self.r1),
             check_nonnegative('r2', self.r2),
             check_positive('g_min', self.g_min),
@@ -250,6 +278,9 @@ class AFSMCController(SlidingModeController):
         )  # (3, m)
         if self._kernels is not None:
             self._tables = self._kernels.pack_tables(self.fuzzy)
+        self._wo = float(c.observer_bandwidth)
+        self._h_obs = None
+        self._l_obs = (0.0, 0.0, 0.0)
         self._xi = np.empty((self._n, self.n_rules))
         self._xi_s = self._xi[0]  # (m,) view for the kernels
         self._work: dict = {}
@@ -259,6 +290,8 @@ class AFSMCController(SlidingModeController):
     def reset(self) -> None:
         """Restore the initial (nominal) parameters."""
         super().reset()
+        self.z1 = self.z2 = self.z3 = None  # observer: force [N], rate [N/s], d [N/s^2]
+        self._acc = 0.0  # f_hat + g_hat u_applied of the last update [N/s^2]
         self._theta = np.repeat(self._theta0[:, None, :], self._n, axis=1)  # (3, n, m)
         if self.batch is None:
             self._theta_s = self._theta.reshape(3, self.n_rules)  # (3, m) view for the kernels
@@ -299,6 +332,56 @@ class AFSMCController(SlidingModeController):
         )
         est = np.einsum('kim,im->ki', self._theta, xi)
         return est[0], est[1], est[2]
+
+    @property
+    def disturbance(self):
+        """Observer's estimate ``z_3`` of ``d = x'' - f_hat - g_hat u`` [N/s^2].
+
+        None while the observer is off or before the first update.
+        """
+        return self.z3
+
+    def _step(self, ops, x, dx, xd, dxd, ddxd, h):
+        if self._wo <= 0.0:
+            return super()._step(ops, x, dx, xd, dxd, ddxd, h)
+        c = self.config
+        e = x - xd
+        de = dx - dxd
+        s = c.c1 * e + de
+        f, g_in, g_ex = self._model(ops, x, dx, e, de)
+        r = reaching_law(ops, c, s, de, ddxd, self._layer)
+        if self.z1 is None or self._pending_transfer is not None:
+            # start (or take over) from the measurement, as ADRC's ESO
+            self.z1 = ops.copy(x)
+            self.z2 = ops.copy(dx)
+            prev = self._pending_transfer
+            if prev is not None:
+                self.z3 = r - f - ops.where(prev >= 0.0, g_in, g_ex) * prev
+                self._pending_transfer = None
+                self._offset_elapsed = math.inf
+            else:
+                self.z3 = 0.0 * x
+        else:
+            if h != self._h_obs:
+                self._h_obs = h
+                self._l_obs = eso_gains(self._wo, h, 'zoh')
+            l1, l2, l3 = self._l_obs
+            z1, z2, z3, acc = self.z1, self.z2, self.z3, self._acc
+            hh = 0.5 * h * h
+            p1 = z1 + h * z2 + hh * (z3 + acc)
+            p2 = z2 + h * (z3 + acc)
+            eo = x - p1
+            self.z1 = p1 + l1 * eo
+            self.z2 = p2 + l2 * eo
+            # z3 held in the reaching phase (|s| > adapt_limit), as the adaptation is
+            self.z3 = ops.where(ops.abs(s) <= c.adapt_limit, z3 + l3 * eo, z3)
+        num = r - f - self.z3
+        g = ops.where(num >= 0.0, g_in, g_ex)
+        u = num / g
+        out, u_applied = self._finish(ops, u, e, de, s, f + self.z3, g)
+        self._acc = f + ops.where(u_applied >= 0.0, g_in, g_ex) * u_applied
+        self._after(ops, s, u, u_applied, h)
+        return out
 
     def _model(self, ops, x, dx, e, de):
         if self.config.inputs == 'error':

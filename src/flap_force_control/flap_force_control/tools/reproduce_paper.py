@@ -320,11 +320,14 @@ def tune_pid(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=Non
     return PIDConfig(kp=kp, ki=ki, kd=kd)
 
 
-def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=None) -> AFSMCConfig:
+def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=None,
+               observer_bandwidth: float = 0.0) -> AFSMCConfig:
     """Tune AFSMC's ``r1, r2, k, dead_zone`` like :func:`tune_pid` (same cost, same optimiser).
 
     Nelder-Mead over their log10 from (3e4, 1e4, 5e3, 20), at most ``maxfev`` evaluations; the
-    surface (``c1``, ``tau``) and the rule base stay as in :data:`GAINS`.
+    surface (``c1``, ``tau``) and the rule base stay as in :data:`GAINS`. With
+    ``observer_bandwidth > 0`` [rad/s] the disturbance observer's bandwidth is a fifth tuned
+    parameter, started there (the same start for the other four, the same budget).
     """
     from scipy.optimize import minimize
 
@@ -332,24 +335,27 @@ def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=No
     nominal = nominal_model()
     params = PlantParams()
     base = GAINS['afsmc']
+    names = ('r1', 'r2', 'k', 'dead_zone') + (('observer_bandwidth',)
+                                               if observer_bandwidth > 0 else ())
     calls = [0]
 
     def cost(z):
-        r1, r2, k, dz = (float(v) for v in 10.0 ** np.asarray(z))
-        cfg = base.replace(r1=r1, r2=r2, k=k, dead_zone=dz)
+        vals = {n: float(v) for n, v in zip(names, 10.0 ** np.asarray(z), strict=True)}
+        cfg = base.replace(**vals)
         total = _tuning_cost('afsmc', cfg, exps, seed, nominal, params)
         calls[0] += 1
         if progress:
-            progress(f'tune-afsmc {calls[0]}: r1 {r1:.4g} r2 {r2:.4g} k {k:.4g} '
-                     f'dead_zone {dz:.4g} -> {total:.4f} N')
+            progress(f'tune-afsmc {calls[0]}: '
+                     + ' '.join(f'{n} {v:.4g}' for n, v in vals.items()) + f' -> {total:.4f} N')
         return total
 
-    z0 = np.log10([3.0e4, 1.0e4, 5.0e3, 20.0])
+    z0 = np.log10([3.0e4, 1.0e4, 5.0e3, 20.0]
+                  + ([observer_bandwidth] if observer_bandwidth > 0 else []))
+    d = len(z0)
     r = minimize(cost, z0, method='Nelder-Mead',
                  options={'maxfev': maxfev,
-                          'initial_simplex': z0 + np.vstack([np.zeros(4), 0.3 * np.eye(4)])})
-    r1, r2, k, dz = (float(v) for v in 10.0 ** r.x)
-    return base.replace(r1=r1, r2=r2, k=k, dead_zone=dz)
+                          'initial_simplex': z0 + np.vstack([np.zeros(d), 0.3 * np.eye(d)])})
+    return base.replace(**{n: float(v) for n, v in zip(names, 10.0 ** r.x, strict=True)})
 
 
 def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=None) -> ADRCConfig:

@@ -1,0 +1,248 @@
+"""AFSMC's disturbance observer (``observer_bandwidth``): convergence, rejection, both modes.
+
+The observer is an ESO on the measured force estimating the residual of the fuzzy model,
+``d = x'' - f_hat - g_hat u``; the law subtracts it from the equivalent control. ROS-free.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flap_force_control.controller_specs import groups
+from flap_force_control.controllers import (
+    AFSMCConfig,
+    AFSMCController,
+    NominalModel,
+    make_controller,
+)
+
+NOMINAL = NominalModel(a1=120.0, a2=334.0, d=0.0, g_intake=2.6e5, g_exhaust=1.1e5)
+#: A model with f_nom = 0: the fuzzy f_hat is then exactly 0 (no interpolation error).
+ZERO_F = NominalModel(a1=0.0, a2=0.0, d=0.0, g_intake=2.6e5, g_exhaust=1.1e5)
+#: No valve: no dead band, no limits (the ideal-plant tests).
+FREE = {'neutral_voltage': 0.0, 'band': 0.0, 'command_min': -math.inf, 'command_max': math.inf}
+FIELDS = ('command', 'command_raw', 'limited', 'error', 'error_rate', 'sliding_variable',
+          'f_hat', 'g_hat', 'effort')
+#: Adaptation off, so that only the observer can remove a model error.
+FIXED = {'r1': 0.0, 'r2': 0.0, 'sigma': 0.0}
+
+
+def _ideal_loop(ctrl, plant_f, b_true, r, t_end, h=1e-3, x0=(0.0, 0.0), sub=10):
+    """Close the loop on ``x'' = plant_f(x, x') + b_true(u) u`` (RK4 sub-steps, ZOH on u).
+
+    The controller gets the exact state (no rate filter, no noise). Returns the arrays of
+    time, state, effort and the observer's ``z3`` at each control instant.
+    """
+    x = np.array(x0, dtype=float)
+    n = int(round(t_end / h))
+    rec = {'t': [], 'x': [], 'u': [], 'z3': []}
+    for k in range(n):
+        u = ctrl.update(x[0], x[1], r, 0.0, 0.0, h).command  # no valve: command = effort
+        rec['t'].append(k * h)
+        rec['x'].append(x.copy())
+        rec['u'].append(u)
+        rec['z3'].append(ctrl.z3)
+
+        def rhs(s, u=u):
+            return np.array([s[1], plant_f(s[0], s[1]) + b_true(u) * u])
+        dt = h / sub
+        for _ in range(sub):
+            k1 = rhs(x)
+            k2 = rhs(x + 0.5 * dt * k1)
+            k3 = rhs(x + 0.5 * dt * k2)
+            k4 = rhs(x + dt * k3)
+            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return {k: np.array(v, dtype=float) for k, v in rec.items()}
+
+
+def _b(model, ratio=1.0):
+    return lambda u: ratio * (model.g_intake if u >= 0 else model.g_exhaust)
+
+
+# --------------------------------------------------------------------------- observer
+@pytest.mark.parametrize('wo', [50.0, 150.0])
+@pytest.mark.parametrize('d', [3.0e4, -2.0e4])
+def test_observer_converges_to_a_constant_disturbance(wo, d):
+    """Known plant ``x'' = d + g u`` (the model's g, f_nom = 0): z3 converges to d.
+
+    Adaptation off, so ``f_hat = 0`` and ``g_hat`` is the plant's: the residual is exactly d.
+    After 14 observer time constants (a triple pole: about 1e-4 left of a step) z3 is within
+    0.1 % of d and the force at its target.
+    """
+    cfg = AFSMCConfig(observer_bandwidth=wo, **FIXED)
+    ctrl = make_controller('afsmc', cfg, ZERO_F, deadband=FREE)
+    rec = _ideal_loop(ctrl, lambda x, v: d, _b(ZERO_F), 40.0, 14.0 / wo + 0.1, x0=(40.0, 0.0))
+    late = rec['t'] >= 14.0 / wo
+    assert np.max(np.abs(rec['z3'][late] - d)) < 1e-3 * abs(d)
+    assert abs(rec['x'][-1, 0] - 40.0) < 1e-3
+
+
+@pytest.mark.parametrize('g_ratio', [0.6, 1.5])
+def test_zero_steady_error_under_a_wrong_g_and_a_disturbance(g_ratio):
+    """``x'' = -a1 x - a2 x' + w + g_true u`` with g_true = ratio * the model's, w unknown.
+
+    Without the observer (and without adaptation) the sat layer leaves a steady error of
+    about a newton; with it the error goes to zero.
+    """
+    w = -2.0e4
+    plant_f = lambda x, v: NOMINAL.f(x, v) + w  # noqa: E731
+    on = make_controller('afsmc', AFSMCConfig(observer_bandwidth=80.0, **FIXED), NOMINAL,
+                         deadband=FREE)
+    rec = _ideal_loop(on, plant_f, _b(NOMINAL, g_ratio), 30.0, 1.5, x0=(25.0, 0.0))
+    assert abs(rec['x'][-1, 0] - 30.0) < 1e-6
+    assert np.max(np.abs(rec['x'][-200:, 0] - 30.0)) < 1e-5
+    off = make_controller('afsmc', AFSMCConfig(**FIXED), NOMINAL, deadband=FREE)
+    rec0 = _ideal_loop(off, plant_f, _b(NOMINAL, g_ratio), 30.0, 1.5, x0=(25.0, 0.0))
+    assert abs(rec0['x'][-1, 0] - 30.0) > 0.1
+
+
+def test_observer_is_fed_the_applied_effort_and_holds_z3_in_the_reaching_phase():
+    """Anti-windup: with the effort clipped, z3 still estimates the true residual.
+
+    ``x'' = -1e4 x - 200 x' + g u`` with f_nom = 0 in the model: the residual is the plant's
+    drift. Effort limited to +-0.05 V (holds at most 1.3 N), target 80 N: out of reach. The
+    reaching-phase hold is off (``adapt_limit`` inf) so that z3 keeps estimating.
+    """
+    f = lambda x, v: -1.0e4 * x - 200.0 * v  # noqa: E731
+    db = {**FREE, 'command_min': -0.05, 'command_max': 0.05}
+    cfg = AFSMCConfig(observer_bandwidth=300.0, adapt_limit=math.inf, **FIXED)
+    ctrl = make_controller('afsmc', cfg, ZERO_F, deadband=db)
+    rec = _ideal_loop(ctrl, f, _b(ZERO_F), 80.0, 0.4)
+    sat = rec['t'] > 0.2
+    assert np.all(rec['u'][sat] == pytest.approx(0.05))
+    f_true = f(rec['x'][:, 0], rec['x'][:, 1])
+    assert np.max(np.abs(rec['z3'][sat] - f_true[sat])) < 1e-6 * np.max(np.abs(f_true))
+    # with the default adapt_limit (|s| is far above it here) z3 stays where it started
+    held = make_controller('afsmc', AFSMCConfig(observer_bandwidth=300.0, **FIXED), ZERO_F,
+                           deadband=db)
+    rec = _ideal_loop(held, f, _b(ZERO_F), 80.0, 0.1)
+    assert np.all(rec['z3'] == 0.0)
+
+
+def test_off_by_default_and_the_law_unchanged_when_off():
+    assert AFSMCConfig().observer_bandwidth == 0.0
+    a = make_controller('afsmc', {}, NOMINAL)
+    b = make_controller('afsmc', {'observer_bandwidth': 0.0}, NOMINAL)
+    for k in range(30):
+        oa = a.update(30.0 + k, 100.0, 35.0, 10.0, 0.0, 1e-3)
+        ob = b.update(30.0 + k, 100.0, 35.0, 10.0, 0.0, 1e-3)
+        assert oa == ob
+    assert a.disturbance is None
+
+
+def test_start_and_reset():
+    ctrl = make_controller('afsmc', {'observer_bandwidth': 100.0}, NOMINAL)
+    ctrl.update(40.0, 5.0, 40.5, 0.0, 0.0, 1e-3)
+    assert (ctrl.z1, ctrl.z2, ctrl.z3) == (40.0, 5.0, 0.0)
+    ctrl.update(40.1, 6.0, 40.5, 0.0, 0.0, 1e-3)  # |s| 26 N/s: inside the adaptation region
+    assert ctrl.disturbance != 0.0
+    ctrl.reset()
+    assert ctrl.z1 is None and ctrl.disturbance is None
+
+
+# --------------------------------------------------------------------------- the two modes
+def _atol(field, values):
+    """Absolute tolerance of a field where a difference cancels.
+
+    ``u = (R - f - z3)/g`` may be ~0 [V] (as in test_controllers); ``f_hat + z3`` and ``s``
+    relative to the batch's largest value.
+    """
+    if field in ('command', 'command_raw', 'effort'):
+        return 1e-11
+    if field in ('f_hat', 'sliding_variable'):
+        return 1e-12 * float(np.nanmax(np.abs(values)))
+    return 0.0
+
+
+@pytest.mark.parametrize('backend', ['numba', 'numpy'])
+@pytest.mark.parametrize('seed', range(3))
+def test_scalar_paths_equal_batch_path_at_random_states(backend, seed):
+    """One batch controller against n scalar ones: every output field, z1-z3 and theta, 1e-12.
+
+    Random states, references and a random observer bandwidth; efforts that get clipped (the
+    default valve), a take-over from a random command in the middle, a changed period.
+    """
+    if backend == 'numba':
+        pytest.importorskip('numba')
+    rng = np.random.default_rng(seed)
+    n = 24
+    cfg = AFSMCConfig(observer_bandwidth=float(rng.uniform(20.0, 400.0)),
+                      r1=float(rng.uniform(1e3, 5e4)), r2=float(rng.uniform(1e3, 5e4)))
+    batch = make_controller('afsmc', cfg, NOMINAL, batch=n)
+    singles = [AFSMCController(cfg, NOMINAL, backend=backend) for _ in range(n)]
+    limited = []
+    near = np.arange(n) < n // 2
+    for k in range(40):
+        x = rng.uniform(0.0, 150.0, n)
+        dx = np.where(near, rng.normal(0.0, 50.0, n), rng.normal(0.0, 2000.0, n))
+        xd = np.where(near, x + rng.normal(0.0, 0.3, n), rng.uniform(0.0, 150.0, n))
+        dxd = np.where(near, dx + rng.normal(0.0, 5.0, n), rng.normal(0.0, 200.0, n))
+        ddxd = rng.normal(0.0, 500.0, n)
+        h = 1e-3 if k < 25 else 2.5e-3
+        if k == 20:
+            prev = rng.uniform(0.0, 10.0, n)
+            batch.transfer(prev)
+            for i, c in enumerate(singles):
+                c.transfer(float(prev[i]))
+        ob = batch.update(x, dx, xd, dxd, ddxd, h)
+        limited.append(ob.limited)
+        outs = [c.update(float(x[i]), float(dx[i]), float(xd[i]), float(dxd[i]), float(ddxd[i]),
+                         h) for i, c in enumerate(singles)]
+        for f in FIELDS:
+            a = np.asarray(getattr(ob, f), dtype=float)
+            b = np.array([getattr(o, f) for o in outs], dtype=float)
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=_atol(f, a), equal_nan=True,
+                                       err_msg=f'{f} step {k}')
+        for name in ('z1', 'z2', 'z3'):
+            a = getattr(batch, name)
+            np.testing.assert_allclose(a, [getattr(c, name) for c in singles], rtol=1e-12,
+                                       atol=1e-12 * np.max(np.abs(a)), err_msg=f'{name} step {k}')
+        for name in ('theta_f', 'theta_g_intake', 'theta_g_exhaust'):
+            a = getattr(batch, name)
+            np.testing.assert_allclose(a, np.vstack([getattr(c, name) for c in singles]),
+                                       rtol=1e-12, atol=1e-12 * np.max(np.abs(a)), err_msg=name)
+    assert np.any(limited) and not np.all(limited)
+    assert singles[0].backend == backend
+
+
+# --------------------------------------------------------------------------- take-over
+@pytest.mark.parametrize('previous', ['pid', 'adrc', 'afsmc'])
+@pytest.mark.parametrize('batch', [None, 4])
+def test_take_over_is_bumpless(previous, batch):
+    """First command after transfer() equals the previous controller's last one (1e-9 V)."""
+    prev = make_controller(previous, {}, NOMINAL, batch=batch)
+    for k in range(50):
+        last = prev.update(30.0 + 0.01 * k, 100.0, 35.0, 0.0, 0.0, 1e-3).command
+    ctrl = make_controller('afsmc', {'observer_bandwidth': 60.0}, NOMINAL, batch=batch)
+    for _ in range(20):  # an AFSMC that ran before (its observer restarts on take-over)
+        ctrl.update(10.0, 0.0, 60.0, 0.0, 0.0, 1e-3)
+    ctrl.transfer(last)
+    first = ctrl.update(30.5, 100.0, 35.0, 0.0, 0.0, 1e-3).command
+    np.testing.assert_allclose(first, last, atol=1e-9)
+    second = ctrl.update(30.6, 100.0, 35.0, 0.0, 0.0, 1e-3).command
+    np.testing.assert_allclose(second, last, atol=0.5)  # the observer moves on smoothly
+
+
+# --------------------------------------------------------------------------- configuration
+@pytest.mark.parametrize('value, words', [
+    (-1.0, 'observer_bandwidth must be >= 0'), (math.nan, 'observer_bandwidth must be finite'),
+    (math.inf, 'observer_bandwidth must be finite'), ('fast', 'observer_bandwidth must be a'),
+    (True, 'observer_bandwidth must be a'),
+])
+def test_validate_refuses_bad_bandwidths_with_a_reason(value, words):
+    bad = object.__new__(AFSMCConfig)
+    bad.__dict__.update({**AFSMCConfig().to_dict(), 'observer_bandwidth': value})
+    reason = bad.validate()
+    assert reason is not None and words in reason, reason
+    with pytest.raises(ValueError, match=words):
+        AFSMCConfig(observer_bandwidth=value)
+
+
+def test_node_parameter_spec():
+    (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_bandwidth']
+    assert spec.unit == 'rad/s' and spec.default == 0.0
+    assert spec.min == 0.0 and spec.max >= 1e3
+    assert 'observer' in spec.description and '0: off' in spec.description
