@@ -34,13 +34,15 @@ def _ideal_loop(ctrl, plant_f, b_true, r, t_end, h=1e-3, x0=(0.0, 0.0), sub=10):
     """Close the loop on ``x'' = plant_f(x, x') + b_true(u) u`` (RK4 sub-steps, ZOH on u).
 
     The controller gets the exact state (no rate filter, no noise). Returns the arrays of
-    time, state, effort and the observer's ``z3`` at each control instant.
+    time, state, effort, the observer's ``z3`` and the law's ``f_hat`` at each instant.
     """
     x = np.array(x0, dtype=float)
     n = int(round(t_end / h))
-    rec = {'t': [], 'x': [], 'u': [], 'z3': []}
+    rec = {'t': [], 'x': [], 'u': [], 'z3': [], 'fh': []}
     for k in range(n):
-        u = ctrl.update(x[0], x[1], r, 0.0, 0.0, h).command  # no valve: command = effort
+        out = ctrl.update(x[0], x[1], r, 0.0, 0.0, h)
+        u = out.command  # no valve: the command is the effort
+        rec['fh'].append(out.f_hat)
         rec['t'].append(k * h)
         rec['x'].append(x.copy())
         rec['u'].append(u)
@@ -99,27 +101,27 @@ def test_zero_steady_error_under_a_wrong_g_and_a_disturbance(g_ratio):
     assert abs(rec0['x'][-1, 0] - 30.0) > 0.1
 
 
-def test_observer_is_fed_the_applied_effort_and_holds_z3_in_the_reaching_phase():
+def test_observer_is_fed_the_applied_effort_and_d_acts_only_inside_the_region():
     """Anti-windup: with the effort clipped, z3 still estimates the true residual.
 
     ``x'' = -1e4 x - 200 x' + g u`` with f_nom = 0 in the model: the residual is the plant's
-    drift. Effort limited to +-0.05 V (holds at most 1.3 N), target 80 N: out of reach. The
-    reaching-phase hold is off (``adapt_limit`` inf) so that z3 keeps estimating.
+    drift. Effort limited to +-0.05 V (holds at most 1.3 N), target 80 N: out of reach. |s| is
+    far above ``adapt_limit`` all along, so the estimate does not act (the law reports
+    ``f_hat`` 0, the fuzzy model's) although the observer runs.
     """
     f = lambda x, v: -1.0e4 * x - 200.0 * v  # noqa: E731
     db = {**FREE, 'command_min': -0.05, 'command_max': 0.05}
-    cfg = AFSMCConfig(observer_bandwidth=300.0, adapt_limit=math.inf, **FIXED)
-    ctrl = make_controller('afsmc', cfg, ZERO_F, deadband=db)
+    ctrl = make_controller('afsmc', AFSMCConfig(observer_bandwidth=300.0, **FIXED), ZERO_F,
+                           deadband=db)
     rec = _ideal_loop(ctrl, f, _b(ZERO_F), 80.0, 0.4)
     sat = rec['t'] > 0.2
     assert np.all(rec['u'][sat] == pytest.approx(0.05))
     f_true = f(rec['x'][:, 0], rec['x'][:, 1])
     assert np.max(np.abs(rec['z3'][sat] - f_true[sat])) < 1e-6 * np.max(np.abs(f_true))
-    # with the default adapt_limit (|s| is far above it here) z3 stays where it started
-    held = make_controller('afsmc', AFSMCConfig(observer_bandwidth=300.0, **FIXED), ZERO_F,
-                           deadband=db)
-    rec = _ideal_loop(held, f, _b(ZERO_F), 80.0, 0.1)
-    assert np.all(rec['z3'] == 0.0)
+    assert np.all(rec['fh'] == 0.0) and np.min(rec['z3']) < -1e4
+    # inside the region (|s| <= adapt_limit) the law subtracts z3: f_hat reports it
+    out = ctrl.update(rec['x'][-1, 0], 0.0, rec['x'][-1, 0] + 0.5, 0.0, 0.0, 1e-3)
+    assert out.f_hat == ctrl.z3 and out.f_hat < -1e4
 
 
 def test_off_by_default_and_the_law_unchanged_when_off():
@@ -211,19 +213,23 @@ def test_scalar_paths_equal_batch_path_at_random_states(backend, seed):
 # --------------------------------------------------------------------------- take-over
 @pytest.mark.parametrize('previous', ['pid', 'adrc', 'afsmc'])
 @pytest.mark.parametrize('batch', [None, 4])
-def test_take_over_is_bumpless(previous, batch):
-    """First command after transfer() equals the previous controller's last one (1e-9 V)."""
+@pytest.mark.parametrize('target', [34.9, 60.0])  # |s| 100 N/s (d acts) or 2100 N/s (blend)
+def test_take_over_is_bumpless(previous, batch, target):
+    """First command after transfer() equals the previous controller's last one (1e-9 V).
+
+    Inside the adaptation region through z3, outside it through the blend; either way the next
+    commands move on from there without a jump (0.2 V per period, the law's own pace here).
+    """
     prev = make_controller(previous, {}, NOMINAL, batch=batch)
     for k in range(50):
-        last = prev.update(30.0 + 0.01 * k, 100.0, 35.0, 0.0, 0.0, 1e-3).command
+        last = prev.update(34.0 + 0.01 * k, 20.0, 34.5, 0.0, 0.0, 1e-3).command
     ctrl = make_controller('afsmc', {'observer_bandwidth': 60.0}, NOMINAL, batch=batch)
     for _ in range(20):  # an AFSMC that ran before (its observer restarts on take-over)
         ctrl.update(10.0, 0.0, 60.0, 0.0, 0.0, 1e-3)
     ctrl.transfer(last)
-    first = ctrl.update(30.5, 100.0, 35.0, 0.0, 0.0, 1e-3).command
-    np.testing.assert_allclose(first, last, atol=1e-9)
-    second = ctrl.update(30.6, 100.0, 35.0, 0.0, 0.0, 1e-3).command
-    np.testing.assert_allclose(second, last, atol=0.5)  # the observer moves on smoothly
+    cmd = [ctrl.update(34.5 + 0.02 * k, 20.0, target, 0.0, 0.0, 1e-3).command for k in range(5)]
+    np.testing.assert_allclose(cmd[0], last, atol=1e-9)
+    assert np.max(np.abs(np.diff(cmd, axis=0))) < 0.2
 
 
 # --------------------------------------------------------------------------- configuration

@@ -58,13 +58,17 @@ discretised as ADRC's ``"zoh"`` current ESO (:func:`.adrc.eso_gains`: the three 
 at ``exp(-w_o h)``), with ``u_a`` the applied (limited) effort of the previous update
 (anti-windup) and ``g_hat`` of its port. The law becomes ``u = (R - f_hat - z_3) / g_hat``
 (the port chosen by the sign of ``R - f_hat - z_3``) and the output's ``f_hat`` reports
-``f_hat + z_3``. ``z_3`` is held while ``|s| > adapt_limit`` (the reaching phase of a large
-step, where the adaptation is off too; measured: the step's error grows less with it). The
-adaptive laws are unchanged (driven by ``s``). Start: ``z_1 = y``, ``z_2 = y'``, ``z_3 = 0``
-(the fuzzy model is the nominal one). Take-over: as ADRC's, the observer restarts from the
-measurement with ``z_3 = R - f_hat - g_hat u_prev``, so the first command equals the previous
-law's last one and the observer removes the offset at its own bandwidth (``transfer_time`` is
-not used then).
+``f_hat + z_3``. The estimate acts only inside the adaptation region, ``|s| <= adapt_limit``
+(outside it the robust part acts alone, as the adaptation is off there; the observer keeps
+running): a plant pressed against its force ceiling (the supply cannot give more force, the
+valve fully open) makes ``z_3`` large and negative, and applied after the peak it would hold
+the valve open for as long as ``z_3`` takes to recover (measured: 2.5x the error on such
+plants). The adaptive laws are unchanged (driven by ``s``). Start: ``z_1 = y``,
+``z_2 = y'``, ``z_3 = 0`` (the fuzzy model is the nominal one). Take-over: as ADRC's, the
+observer restarts from the measurement with ``z_3 = R - f_hat - g_hat u_prev``, so inside the
+adaptation region the law's first effort is the previous law's last one and the observer
+removes the offset at its own bandwidth; outside it (``d`` not acting) the offset is blended
+out over ``transfer_time`` as without the observer.
 
 Initial parameters: ``theta_f0[l] = f_nom(z_l)`` at the rule centres ``z_l`` (for error inputs
 at ``x = operating_point + e_l``), ``theta_g0 = g_intake`` / ``g_exhaust`` (their mean for a
@@ -355,10 +359,8 @@ class AFSMCController(SlidingModeController):
             self.z1 = ops.copy(x)
             self.z2 = ops.copy(dx)
             prev = self._pending_transfer
-            if prev is not None:
+            if prev is not None:  # the law's effort equals prev where d acts (below)
                 self.z3 = r - f - ops.where(prev >= 0.0, g_in, g_ex) * prev
-                self._pending_transfer = None
-                self._offset_elapsed = math.inf
             else:
                 self.z3 = 0.0 * x
         else:
@@ -373,12 +375,13 @@ class AFSMCController(SlidingModeController):
             eo = x - p1
             self.z1 = p1 + l1 * eo
             self.z2 = p2 + l2 * eo
-            # z3 held in the reaching phase (|s| > adapt_limit), as the adaptation is
-            self.z3 = ops.where(ops.abs(s) <= c.adapt_limit, z3 + l3 * eo, z3)
-        num = r - f - self.z3
+            self.z3 = z3 + l3 * eo
+        # the estimate acts inside the adaptation region only (the robust part alone outside)
+        d = ops.where(ops.abs(s) <= c.adapt_limit, self.z3, 0.0 * self.z3)
+        num = r - f - d
         g = ops.where(num >= 0.0, g_in, g_ex)
-        u = num / g
-        out, u_applied = self._finish(ops, u, e, de, s, f + self.z3, g)
+        u = self._blend(num / g, h)  # at a take-over outside the region: the usual blend
+        out, u_applied = self._finish(ops, u, e, de, s, f + d, g)
         self._acc = f + ops.where(u_applied >= 0.0, g_in, g_ex) * u_applied
         self._after(ops, s, u, u_applied, h)
         return out
