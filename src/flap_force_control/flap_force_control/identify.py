@@ -75,8 +75,8 @@ from flap_force_sim.plant import PneumaticPlant, valve_area_command
 
 __all__ = ['IdentificationError', 'Recording', 'Prepared', 'FitParam', 'FIT_PARAMS',
            'FitResult', 'load_bag', 'prepare', 'check_recording', 'simulate', 'rms_error',
-           'identify', 'verdict', 'best_lead', 'record_closed_loop', 'write_bag', 'unit_of',
-           'MIN_DURATION', 'RECORD_HINT']
+           'identify', 'verdict', 'best_lead', 'APPLIED_LEADS', 'record_closed_loop', 'write_bag',
+           'unit_of', 'MIN_DURATION', 'RECORD_HINT']
 
 #: Shortest usable recording [s].
 MIN_DURATION = 8.0
@@ -107,6 +107,11 @@ MIN_WINDOW = 10
 GAP_SETTLE = 0.02
 #: Zero-order-hold timings tried [control periods] (:func:`prepare`'s ``lead``).
 LEADS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
+#: The timings tried when the input is ``valve_applied``: its stamps are the valve side's own, so
+#: only the half period between a stamp and the interval's midpoint is left open (a longer,
+#: unphysical delay would be traded against the valve lag: on a live validation bag the fit
+#: chose 1.0 from the full list, where the true model replayed best at 0.0-0.5).
+APPLIED_LEADS = (0.0, 0.25, 0.5)
 #: Residual size beyond which the fit's soft-L1 loss grows linearly [N] (a stall of the
 #: recorded loop that the gap detection misses does not dominate the fit).
 ROBUST_SCALE = 1.0
@@ -878,7 +883,8 @@ def identify(train: Prepared, start: PlantParams | None = None,
         Replay window [s] (:func:`simulate`); 0 fits one free run.
     leads : sequence of float, optional
         Zero-order-hold timings to choose from (:func:`best_lead`) with the fitted model; when
-        another one fits better the fit is repeated with it. None keeps ``train.lead``.
+        another one fits better the fit is repeated with it. None keeps ``train.lead``. With
+        ``valve_applied`` as the input only those also in :data:`APPLIED_LEADS`.
 
     Returns
     -------
@@ -1014,6 +1020,8 @@ def identify(train: Prepared, start: PlantParams | None = None,
     # balance of leakage and dead band shows over seconds)
     win = [min(window, FIRST_WINDOW) if window > 0 else FIRST_WINDOW]
     sol = solve(th0)
+    if leads and train.rec.command_source == 'valve_applied':
+        leads = [x for x in leads if x in APPLIED_LEADS]
     if leads:
         again = best_lead(train, params_at(sol.x), win[0], leads)
         if again.lead != train.lead:
