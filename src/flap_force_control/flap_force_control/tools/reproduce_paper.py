@@ -321,13 +321,14 @@ def tune_pid(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=Non
 
 
 def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=None,
-               observer_bandwidth: float = 0.0) -> AFSMCConfig:
+               observer_bandwidth: float = 0.0, observer_only: bool = False) -> AFSMCConfig:
     """Tune AFSMC's ``r1, r2, k, dead_zone`` like :func:`tune_pid` (same cost, same optimiser).
 
     Nelder-Mead over their log10 from (3e4, 1e4, 5e3, 20), at most ``maxfev`` evaluations; the
     surface (``c1``, ``tau``) and the rule base stay as in :data:`GAINS`. With
     ``observer_bandwidth > 0`` [rad/s] the disturbance observer's bandwidth is a fifth tuned
-    parameter, started there (the same start for the other four, the same budget).
+    parameter, started there (the same start for the other four, the same budget); with
+    ``observer_only`` it is the only one (the other gains kept as in :data:`GAINS`).
     """
     from scipy.optimize import minimize
 
@@ -337,6 +338,11 @@ def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=No
     base = GAINS['afsmc']
     names = ('r1', 'r2', 'k', 'dead_zone') + (('observer_bandwidth',)
                                                if observer_bandwidth > 0 else ())
+    start = [3.0e4, 1.0e4, 5.0e3, 20.0] + ([observer_bandwidth] if observer_bandwidth > 0 else [])
+    if observer_only:
+        if not observer_bandwidth > 0:
+            raise ValueError('observer_only needs an observer_bandwidth > 0 to start from')
+        names, start = names[-1:], start[-1:]
     calls = [0]
 
     def cost(z):
@@ -349,8 +355,7 @@ def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=No
                      + ' '.join(f'{n} {v:.4g}' for n, v in vals.items()) + f' -> {total:.4f} N')
         return total
 
-    z0 = np.log10([3.0e4, 1.0e4, 5.0e3, 20.0]
-                  + ([observer_bandwidth] if observer_bandwidth > 0 else []))
+    z0 = np.log10(start)
     d = len(z0)
     r = minimize(cost, z0, method='Nelder-Mead',
                  options={'maxfev': maxfev,
