@@ -252,3 +252,25 @@ def test_node_parameter_spec():
     assert spec.unit == 'rad/s' and spec.default == 0.0
     assert spec.min == 0.0 and spec.max >= 1e3
     assert 'observer' in spec.description and '0: off' in spec.description
+
+
+# --------------------------------------------------------------------------- long hold
+def test_observer_variant_holds_its_parameters_on_a_long_hold_at_the_modbus_pace():
+    """40 s at 40 N, 2.6 ms period and delay (tests/test_adaptation_drift.py's hardest case).
+
+    Deterministic (harness, seed 0). Measured with observer_bandwidth 61: g_hat 255e3 after 1 s,
+    257e3 at the end, last 10 s 0.175 N (the law without the observer: 0.132 N; with the
+    observer and sigma 0 it drifts to 99e3 and 4.9 N).
+    """
+    from flap_force_control.harness import Experiment, run_controller
+    from flap_force_sim.params import PlantParams
+
+    dt = 2.6e-3
+    exp = Experiment(name='hold', kind='step', amplitude=40.0, duration=40.0)
+    r = run_controller('afsmc', AFSMCConfig(observer_bandwidth=61.0),
+                       PlantParams(sensor_rate=1.0 / dt), exp, seed=0, dt=dt, delay=dt)
+    g = r.g_hat[:, 0]
+    k = int(round(1.0 / dt))
+    assert g[-1] > 0.9 * g[k], f'g_hat drifted from {g[k]:.0f} to {g[-1]:.0f}'
+    e_last = float(np.abs(r.measured - r.reference)[-10 * k:, 0].mean())
+    assert e_last < 0.25, f'mean |e| over the last 10 s {e_last:.3f} N'
