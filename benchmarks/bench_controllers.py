@@ -24,16 +24,19 @@ def _inputs(n_steps: int, n: int | None):
     return x, dx
 
 
-def per_update(name: str, n: int | None, n_steps: int = 20000, repeats: int = 3, **kw) -> float:
+def per_update(name: str, n: int | None, n_steps: int = 20000, repeats: int = 3, config=None,
+               **kw) -> float:
     """Best-of-``repeats`` mean cost of one ``update`` [s] (whole batch for ``n``).
 
-    ``kw`` go to the controller's class (e.g. ``backend="numpy"`` for the AFSMC).
+    ``config``: the law's configuration (default its :data:`GAINS` row); ``kw`` go to the
+    controller's class (e.g. ``backend="numpy"`` for the AFSMC).
     """
+    config = GAINS[name] if config is None else config
     if kw:
-        cls = type(make_controller(name, GAINS[name], nominal_model(), batch=2))
-        ctrl = cls(GAINS[name], nominal_model(), deadband=DEADBAND, batch=n, **kw)
+        cls = type(make_controller(name, config, nominal_model(), batch=2))
+        ctrl = cls(config, nominal_model(), deadband=DEADBAND, batch=n, **kw)
     else:
-        ctrl = make_controller(name, GAINS[name], nominal_model(), deadband=DEADBAND, batch=n)
+        ctrl = make_controller(name, config, nominal_model(), deadband=DEADBAND, batch=n)
     x, dx = _inputs(n_steps, n)
     if n is None:
         x, dx = x.tolist(), dx.tolist()
@@ -62,6 +65,11 @@ def main() -> None:
             )
             extra = f' (25 rules; scalar: {backend})'
         print(f'| {name}{extra} | {1e6 * s:.1f} | {1e6 * b:.1f} | {1e6 * b / 200:.2f} |')
+    obs = GAINS['afsmc'].replace(observer_bandwidth=61.0)
+    s = per_update('afsmc', None, config=obs)
+    b = per_update('afsmc', 200, n_steps=2000, config=obs)
+    print(f'| afsmc with the disturbance observer (61 rad/s) | {1e6 * s:.1f} | {1e6 * b:.1f} | '
+          f'{1e6 * b / 200:.2f} |')
     try:
         s = per_update('afsmc', None, backend='numpy')
     except TypeError:  # a controller without backends
