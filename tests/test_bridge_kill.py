@@ -1,0 +1,193 @@
+"""The controller SIGKILLed while the loop runs through daq_bridge: the valve goes safe in time.
+
+What matters on a real cell: when the controller dies, the valve is exhausted within
+``command_timeout``. virtual_io (WAGO 750-352 profile), daq_bridge (500 Hz, ``command_timeout``
+0.1 s) and controller (500 Hz) run as installed executables on a private domain; the loop tracks
+40 N, then the controller is SIGKILLed, several times (restarted in between). Per kill:
+
+* must hold: the bridge's first safe write after the kill (``valve_applied``, its own record of
+  each exchange, stamped at the exchange) carries ``command_timeout`` and 0 V;
+* asserted: the module's output register (virtual_io's ``output_voltage`` on /diagnostics, a
+  report every 50 ms, stamped by virtual_io) reads 0 V, and stays there, from a report stamped
+  within ``command_timeout`` + :data:`MARGIN` of the last ``valve_command``'s stamp (stamps taken
+  by the processes themselves on one wall clock, so this test's own scheduling does not enter);
+  printed: whether the bridge wrote it or the module's fieldbus watchdog zeroed it, and the
+  largest gaps of the bridge loop's exchanges and of the module's reports.
+
+Finding, reported as expected-to-fail after the must-holds: now and then (about 1 kill in 6 here)
+the safe output comes 1.0-3.1 s late, because the bridge's Modbus loop thread, which publishes
+``force``, and virtual_io's executor, which publishes its reports and runs the virtual module's
+watchdog, block inside ``publish()`` on a Fast DDS shared-memory port mutex the killed controller
+held (the same stall as in test_faults_live, RELIABILITY.md). A late safe output without that
+signature (a survivor thread silent for most of the delay) fails at once.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+import ros_helpers as rh
+
+from flap_force_sim.modbus_io import free_port
+
+pytestmark = pytest.mark.ros
+
+#: The bridge's valve watchdog [s] (its default).
+COMMAND_TIMEOUT = 0.1
+#: Margin [s] over ``command_timeout`` for the module to report 0 V: its reports come every 50 ms
+#: and the machine is 2 shared cores. Measured here (load 4-6): the bridge's safe write 101-105 ms
+#: after the last command, the module's report of 0 V 105-153 ms after it (30 kills without the
+#: stall); the stall (RELIABILITY.md) shows as 1.0-3.1 s.
+MARGIN = 0.15
+KILLS = 3
+
+
+def _sec(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class Observer:
+    """valve_command (the controller's stamps), valve_applied (the bridge's), /diagnostics."""
+
+    def __init__(self, context):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.node import Node
+
+        from flap_force_common import ros as rc
+        from flap_force_msgs.msg import ForceSetpoint, ValveCommand
+
+        self.node = Node('bridge_kill_test', context=context)
+        self.cmds, self.applied, self.module = [], [], []
+        self.diag = {}
+        n = self.node
+        n.create_subscription(ValveCommand, 'valve_command', lambda m: self.cmds.append(
+            (_sec(m.header.stamp), m.voltage, m.safe_state)), rc.SENSOR_QOS)
+        n.create_subscription(ValveCommand, 'valve_applied', lambda m: self.applied.append(
+            (_sec(m.header.stamp), m.voltage, m.safe_state, m.fault)), rc.SENSOR_QOS)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, rc.DIAGNOSTICS_QOS)
+        self.pub = n.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
+        self.ForceSetpoint = ForceSetpoint
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            vals = {k.key: k.value for k in st.values}
+            self.diag[st.name] = (st.level, st.message, vals)
+            if st.name == 'virtual_io: module':
+                self.module.append((_sec(msg.header.stamp), float(vals['output_voltage']),
+                                    int(vals['watchdog_expiries'])))
+
+    def setpoint(self, force):
+        m = self.ForceSetpoint()
+        m.header.stamp = self.node.get_clock().now().to_msg()
+        m.force = float(force)
+        m.curvature_radius = math.inf
+        self.pub.publish(m)
+
+    def mode(self):
+        d = self.diag.get('controller: force loop')
+        return d[2].get('mode') if d else None
+
+
+def test_controller_sigkill_bridge_writes_the_safe_output_within_command_timeout(ros_context,
+                                                                               domain_id):
+    from rclpy.executors import SingleThreadedExecutor
+
+    port = free_port()
+    ctrl_args = ['--ros-args', '-p', 'rate:=500.0']
+    procs = {'virtual_io': rh.start('flap_force_sim', 'virtual_io', domain_id,
+                                    ['--ros-args', '-p', f'port:={port}', '-p', 'latency:=0.0005',
+                                     '-p', 'diagnostics_period:=0.05']),
+             'daq_bridge': rh.start('flap_force_sim', 'daq_bridge', domain_id,
+                                    ['--ros-args', '-p', f'port:={port}', '-p', 'rate:=500.0',
+                                     '-p', f'command_timeout:={COMMAND_TIMEOUT}']),
+             'controller': rh.start('flap_force_control', 'controller', domain_id, ctrl_args)}
+    obs = Observer(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(obs.node)
+    rep, delays, out_delays, gaps, stalls = [], [], [], [], []
+    try:
+        obs.setpoint(40.0)
+        for k in range(KILLS):
+            if k:
+                procs['controller'] = rh.start('flap_force_control', 'controller', domain_id,
+                                               ctrl_args)
+            n0 = len(obs.applied)
+
+            def engaged_written(n0=n0):  # the bridge writes the controller's engaged command
+                new = obs.applied[n0:]
+                return len(new) > 250 and not any(a[2] for a in new[-250:])
+
+            assert rh.spin_until(ex, engaged_written, 40.0), (k, obs.diag, obs.applied[-3:])
+            assert rh.spin_until(ex, lambda: obs.module and obs.module[-1][1] > 1.0, 5.0), \
+                obs.module[-3:]
+            rh.spin_until(ex, lambda: False, 0.5)
+            # killed while engaged: the controller's last 100 commands were not safe
+            assert rh.spin_until(ex, lambda: len(obs.cmds) > 100 and not any(
+                c[2] for c in obs.cmds[-100:]), 10.0), f'kill {k}: controller not engaged'
+            t_kill = time.time()
+            procs['controller'].send_signal(signal.SIGKILL)
+            procs['controller'].wait(10)
+
+            def safe_written(t_kill=t_kill):
+                return any(a[2] and a[0] > t_kill - 0.2 for a in obs.applied[-50:])
+
+            assert rh.spin_until(ex, safe_written, 5.0), f'kill {k}: no safe write'
+            rh.spin_until(ex, lambda: False, 0.5)   # the module's reports after the safe write
+            last_cmd = max(c[0] for c in obs.cmds)
+            # the module's output register: its first report of 0 V after the last command from
+            # which on it stays at 0 V (an engaged command can be 0 V too)
+            before = [m for m in obs.module if m[0] <= last_cmd]
+            after = [m for m in obs.module if m[0] > last_cmd]
+            live = [i for i, m in enumerate(after) if m[1] != 0.0]
+            zero = after[live[-1] + 1] if live and live[-1] + 1 < len(after) else (
+                after[0] if after and not live else None)
+            assert before and zero is not None, f'kill {k}: module output {obs.module[-3:]}'
+            out_delay = zero[0] - last_cmd
+            by_watchdog = zero[2] > before[-1][2]
+            # the bridge's own record: its first safe write, and its loop's largest gap up to it
+            first_safe = next(a for a in obs.applied if a[0] > last_cmd and a[2])
+            delay = first_safe[0] - last_cmd
+            stamps = np.array([a[0] for a in obs.applied if last_cmd - 0.2 < a[0] <= first_safe[0]])
+            gap = float(np.max(np.diff(stamps))) if stamps.size > 1 else math.nan
+            reports = np.array([m[0] for m in obs.module if last_cmd - 0.2 < m[0] <= zero[0]])
+            report_gap = float(np.max(np.diff(reports))) if reports.size > 1 else math.nan
+            delays.append(delay)
+            out_delays.append(out_delay)
+            gaps.append(gap)
+            who = 'module watchdog' if by_watchdog else 'written by the bridge'
+            rep.append(f'kill {k}: module output 0 V in its report {1000 * out_delay:.0f} ms after '
+                       f'the last valve_command ({who}); the bridge wrote the safe output '
+                       f'({first_safe[3]}) {1000 * delay:.1f} ms after it; largest gaps: the '
+                       f"bridge loop's {1000 * gap:.1f} ms, the module's reports "
+                       f'{1000 * report_gap:.1f} ms')
+            print(rep[-1])
+            assert first_safe[3] == 'command_timeout', first_safe
+            assert first_safe[1] == 0.0, first_safe
+            if out_delay >= COMMAND_TIMEOUT + MARGIN:
+                # Finding (RELIABILITY.md): the Fast DDS shared-memory stall. The bridge's Modbus
+                # loop thread (it publishes force) and virtual_io's executor (it publishes the
+                # reports and runs the virtual module's watchdog) block in publish() for about
+                # 1 s. Recognised by its signature, a survivor thread silent for most of the
+                # delay; a late safe output without it fails at once.
+                assert max(gap, report_gap) > out_delay - COMMAND_TIMEOUT - MARGIN, rep[-1]
+                stalls.append(rep[-1])
+            for name in ('virtual_io', 'daq_bridge'):
+                assert procs[name].poll() is None, f'{name} died'
+        print(f'module output 0 V after the last command: '
+              f'{", ".join(f"{1000 * d:.0f}" for d in out_delays)} ms; the bridge\'s safe write: '
+              f'{", ".join(f"{1000 * d:.1f}" for d in delays)} ms (command_timeout '
+              f'{1000 * COMMAND_TIMEOUT:.0f} ms); bridge loop gaps '
+              f'{", ".join(f"{1000 * g:.1f}" for g in gaps)} ms; stalls: {len(stalls)}')
+    finally:
+        ex.shutdown()
+        obs.node.destroy_node()
+        for name in ('controller', 'daq_bridge', 'virtual_io'):
+            if procs[name].poll() is None:
+                out = rh.stop(procs[name])
+                assert 'Traceback' not in out, f'{name}:\n{out[-2000:]}'
+    if stalls:
+        pytest.xfail('Fast DDS shared-memory stall after the controller SIGKILL (publish() '
+                     'blocked on a port mutex the killed process held): ' + '; '.join(stalls))
