@@ -159,9 +159,10 @@ def _atol(field, values):
     return 0.0
 
 
+@pytest.mark.parametrize('composite', [0.0, 3e-4, 3e-3])
 @pytest.mark.parametrize('backend', ['numba', 'numpy'])
 @pytest.mark.parametrize('seed', range(3))
-def test_scalar_paths_equal_batch_path_at_random_states(backend, seed):
+def test_scalar_paths_equal_batch_path_at_random_states(backend, seed, composite):
     """One batch controller against n scalar ones: every output field, z1-z3 and theta, 1e-12.
 
     Random states, references and a random observer bandwidth; efforts that get clipped (the
@@ -172,7 +173,8 @@ def test_scalar_paths_equal_batch_path_at_random_states(backend, seed):
     rng = np.random.default_rng(seed)
     n = 24
     cfg = AFSMCConfig(observer_bandwidth=float(rng.uniform(20.0, 400.0)),
-                      r1=float(rng.uniform(1e3, 5e4)), r2=float(rng.uniform(1e3, 5e4)))
+                      r1=float(rng.uniform(1e3, 5e4)), r2=float(rng.uniform(1e3, 5e4)),
+                      composite_gain=composite)
     batch = make_controller('afsmc', cfg, NOMINAL, batch=n)
     singles = [AFSMCController(cfg, NOMINAL, backend=backend) for _ in range(n)]
     limited = []
@@ -232,6 +234,29 @@ def test_take_over_is_bumpless(previous, batch, target):
     assert np.max(np.abs(np.diff(cmd, axis=0))) < 0.2
 
 
+# --------------------------------------------------------------------------- composite law
+def test_composite_adaptation_moves_the_disturbance_into_the_rule_base():
+    """``x'' = d + g u`` with f_nom = 0: with the composite law theta_f learns d, z3 goes to 0.
+
+    Dead zone 0 (the ideal loop's s goes to 0, which would stop the plain law); g adaptation
+    off. With the plain law (composite 0) the adaptation stops with s at 0 while z3 still holds
+    a third of d (measured: f_hat 13.0e3, z3 7.0e3 N/s^2); the composite law ends with f_hat = d
+    to 1e-12 and z3 at 0.
+    """
+    d = 2.0e4
+    base = dict(r1=2.0e4, r2=0.0, sigma=0.0, dead_zone=0.0, observer_bandwidth=60.0)
+    fh = {}
+    for kc in (0.0, 0.01):
+        ctrl = make_controller('afsmc', AFSMCConfig(composite_gain=kc, **base), ZERO_F,
+                               deadband=FREE)
+        rec = _ideal_loop(ctrl, lambda x, v: d, _b(ZERO_F), 40.0, 3.0, x0=(40.0, 0.0))
+        f_hat = float(ctrl.estimates(40.0, 0.0)[0][0])
+        fh[kc] = (f_hat, rec['z3'][-1])
+        assert abs(rec['x'][-1, 0] - 40.0) < 1e-3
+    assert abs(fh[0.01][0] - d) < 0.02 * d and abs(fh[0.01][1]) < 0.02 * d, fh
+    assert fh[0.0][1] > 0.2 * d and fh[0.0][0] < 0.8 * d, fh
+
+
 # --------------------------------------------------------------------------- configuration
 @pytest.mark.parametrize('value, words', [
     (-1.0, 'observer_bandwidth must be >= 0'), (math.nan, 'observer_bandwidth must be finite'),
@@ -247,11 +272,23 @@ def test_validate_refuses_bad_bandwidths_with_a_reason(value, words):
         AFSMCConfig(observer_bandwidth=value)
 
 
+@pytest.mark.parametrize('kw, words', [
+    ({'composite_gain': -1e-3, 'observer_bandwidth': 60.0}, 'composite_gain must be >= 0'),
+    ({'composite_gain': math.nan, 'observer_bandwidth': 60.0}, 'composite_gain must be finite'),
+    ({'composite_gain': 1e-3}, 'composite_gain > 0 needs the disturbance observer'),
+])
+def test_validate_refuses_bad_composite_gains_with_a_reason(kw, words):
+    with pytest.raises(ValueError, match=words):
+        AFSMCConfig(**kw)
+
+
 def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_bandwidth']
     assert spec.unit == 'rad/s' and spec.default == 0.0
     assert spec.min == 0.0 and spec.max >= 1e3
     assert 'observer' in spec.description and '0: off' in spec.description
+    (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
+    assert spec.unit == 's' and spec.default == 0.0 and spec.min == 0.0
 
 
 # --------------------------------------------------------------------------- long hold

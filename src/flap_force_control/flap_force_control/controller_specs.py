@@ -149,6 +149,9 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.observer_bandwidth', 'AFSMC disturbance observer: an ESO on the force '
           "estimating the fuzzy model's residual d = x'' - f_hat - g_hat u, added to the "
           'equivalent control (three poles at -observer_bandwidth; 0: off).', 'rad/s', 0.0, 1e5),
+        S('afsmc.composite_gain', 'AFSMC composite adaptation: the adaptive laws driven by '
+          "s + composite_gain * z3 (the observer's prediction-error estimate) instead of s; "
+          'needs observer_bandwidth > 0; 0: off.', 's', 0.0, 1.0),
     ], 'adrc': [
         S('adrc.wc', 'ADRC controller bandwidth (kp = wc^2, kd = 2 wc).', 'rad/s', 0.1, 1e5),
         S('adrc.wo', 'ADRC observer bandwidth (three ESO poles at -wo).', 'rad/s', 0.1, 1e6),

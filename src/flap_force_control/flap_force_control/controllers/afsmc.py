@@ -70,6 +70,12 @@ adaptation region the law's first effort is the previous law's last one and the 
 removes the offset at its own bandwidth; outside it (``d`` not acting) the offset is blended
 out over ``transfer_time`` as without the observer.
 
+Composite adaptation (``composite_gain`` ``k_c > 0`` [s], with the observer; 0 = off): the
+adaptive laws are driven by ``s + k_c z_3`` instead of ``s`` (``z_3`` is the observer's
+estimate of the fuzzy model's prediction error), so the rule base also learns what the
+observer sees and the observer is left with less; the gate (dead zone, adaptation region,
+``freeze_when_limited``) is the same.
+
 Initial parameters: ``theta_f0[l] = f_nom(z_l)`` at the rule centres ``z_l`` (for error inputs
 at ``x = operating_point + e_l``), ``theta_g0 = g_intake`` / ``g_exhaust`` (their mean for a
 single ``g``). Discrete time: forward Euler of the adaptive laws at the control period.
@@ -164,11 +170,15 @@ class AFSMCConfig(SlidingModeConfig):
     # disturbance observer: an ESO on the measured force estimating d = x'' - f_hat - g_hat u,
     # added to the equivalent control; its three poles at -observer_bandwidth; 0: off
     observer_bandwidth: float = 0.0  # [rad/s]
+    # composite adaptation: the adaptive laws driven by s + composite_gain * z3 (the observer's
+    # estimate of the model's prediction error) instead of s; needs the observer; 0: off
+    composite_gain: float = 0.0  # [s]
 
     def validate(self) -> str | None:
         r = first_reason(
             super().validate(),
             check_nonnegative('observer_bandwidth', self.observer_bandwidth),
+            check_nonnegative('composite_gain', self.composite_gain),
             check_nonnegative('r1', self.r1),
             check_nonnegative('r2', self.r2),
             check_positive('g_min', self.g_min),
@@ -184,6 +194,10 @@ class AFSMCConfig(SlidingModeConfig):
             return r
         if not (isinstance(self.theta_f_bound, (int, float)) and self.theta_f_bound > 0):
             return f'theta_f_bound must be > 0 (may be inf), got {self.theta_f_bound!r}'
+        if self.composite_gain > 0.0 and not self.observer_bandwidth > 0.0:
+            return ('composite_gain > 0 needs the disturbance observer (observer_bandwidth > 0), '
+                    f'got composite_gain {self.composite_gain!r} with observer_bandwidth '
+                    f'{self.observer_bandwidth!r}')
         if self.inputs not in ('state', 'error'):
             return f"inputs must be 'state' or 'error', got {self.inputs!r}"
         if self.law not in ('corrected', 'printed'):
@@ -283,6 +297,7 @@ class AFSMCController(SlidingModeController):
         if self._kernels is not None:
             self._tables = self._kernels.pack_tables(self.fuzzy)
         self._wo = float(c.observer_bandwidth)
+        self._kc = float(c.composite_gain)
         self._h_obs = None
         self._l_obs = (0.0, 0.0, 0.0)
         self._xi = np.empty((self._n, self.n_rules))
@@ -401,6 +416,8 @@ class AFSMCController(SlidingModeController):
         gate = (a > c.dead_zone) & (a <= c.adapt_limit)
         if c.freeze_when_limited:
             gate = gate & (u >= self._u_lo) & (u <= self._u_hi)
+        if self._kc > 0.0:  # composite: the observer's prediction error drives it as well
+            s = s + self._kc * self.z3
         self._adapt(ops, gate, s * h, u_applied, h)
 
     # ----------------------------------------------------------------- fuzzy parts of the law
