@@ -14,7 +14,13 @@ measured and printed: error during each fault, time to the safe state, time to r
 One finding is reported as expected-to-fail (imperative ``pytest.xfail`` after the must-holds): now
 and then the surviving process stalls right after its peer is SIGKILLed (plant_sim for 1-4 s after
 the controller, so its command watchdog fires late; the controller for about 1.0 s after
-plant_sim), RELIABILITY.md, "Plant faults, node restarts and soak".
+plant_sim). The cause is in Fast DDS 2.14's shared-memory transport, not in these nodes: py-spy
+dumps of the stalled survivor show its executor thread inside ``publish()``, in
+``boost::interprocess::interprocess_mutex::lock`` under ``SharedMemManager::Port::try_push``: a
+shared-memory port mutex was left locked by the killed peer, and Fast DDS builds boost with a
+1000 ms lock timeout, so each push into that port waits 1 s before it gives up
+(stalls of 1.0, 2.0, 3.0 s). RELIABILITY.md, "Plant faults, node restarts and soak", and
+benchmarks/kill_stall.py.
 """
 from __future__ import annotations
 
@@ -310,11 +316,13 @@ def test_node_kills_and_restarts(loop):
                f'{timing[-1][4]["overruns"] if timing else "?"})')
     print(rep[-1])
     assert d[2] == 2 and 'command timeout' in d[3]
-    # Finding: now and then plant_sim's own executor stalls for 1-4 s right after the controller is
-    # SIGKILLed (its tick, and with it the command watchdog, runs late: an overrun on its timing
-    # status and a command_age as large as the delay). The watchdog logic is right; the process
-    # that runs it is starved. Such a run is reported as expected-to-fail at the end; a late safe
-    # state without that stall fails at once.
+    # Finding: now and then plant_sim stalls for 1-4 s right after the controller is SIGKILLed
+    # (its tick, and with it the command watchdog, runs late: an overrun on its timing status and
+    # a command_age as large as the delay). The watchdog logic is right; the thread that runs it is
+    # blocked in publish(): Fast DDS's shared-memory transport waits 1000 ms per push on a port
+    # mutex the controller held when it was killed (py-spy dumps, benchmarks/kill_stall.py).
+    # Such a run is reported as expected-to-fail at the end; a late safe state without that
+    # stall fails at once.
     stall = None
     if delay >= command_timeout + 0.3:
         overruns = int(timing[-1][4]['overruns']) if timing else 0
@@ -325,7 +333,8 @@ def test_node_kills_and_restarts(loop):
         assert overruns > 0 and (age > delay - 0.3 or age < command_timeout + 0.1), (delay, d)
         stall = (f'plant_sim stalled after the controller SIGKILL: valve safe only '
                  f'{1000 * delay:.0f} ms after the last command (command_timeout 100 ms), '
-                 f'{overruns} overrun(s)')
+                 f'{overruns} overrun(s); cause: Fast DDS SHM transport, publish() blocked on '
+                 f'a port mutex the killed peer held (1000 ms boost lock timeout per push)')
     assert lp.procs['plant_sim'].poll() is None
     lp.start('controller')
     ok, t = lp.wait_tracking(30.0)
@@ -358,14 +367,18 @@ def test_node_kills_and_restarts(loop):
                f'{1000 * (diag_t - last_force):.0f} ms')
     if delay >= watchdog + 0.3:
         # The mirror of the finding above: the controller's process published nothing at all
-        # for about 1.0 s right after plant_sim was SIGKILLed (seen 1.003-1.015 s, with the
-        # default transports and with FASTDDS_BUILTIN_TRANSPORTS=UDPv4 alike). A late safe state
-        # while it did publish (engaged commands after the force stopped) fails at once.
+        # for about 1.0 s right after plant_sim was SIGKILLed (seen 1.003-1.015 s). The same
+        # cause: its publish() waits 1000 ms on a shared-memory port mutex plant_sim held.
+        # (FASTDDS_BUILTIN_TRANSPORTS=UDPv4 does not remove the shared-memory transport under
+        # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so the earlier UDP-only runs used it too.)
+        # A late safe state while it did publish (engaged commands after the force stopped)
+        # fails at once.
         between = [c for c in lp.cmd if last_force < c[0] < first_safe]
         assert not between, f'engaged commands {1000 * delay:.0f} ms after the force stopped'
         stall = (stall + '; ' if stall else '') + (
             f'controller stalled after the plant_sim SIGKILL: no command for '
-            f'{1000 * delay:.0f} ms, then safe (stale_force)')
+            f'{1000 * delay:.0f} ms, then safe (stale_force); cause: Fast DDS SHM transport, '
+            f'publish() blocked on a port mutex the killed peer held')
     assert lp.procs['controller'].poll() is None
     n0 = len(lp.state)
     lp.start('plant_sim')
