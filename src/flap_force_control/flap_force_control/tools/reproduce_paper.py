@@ -321,14 +321,16 @@ def tune_pid(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=Non
 
 
 def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=None,
-               observer_bandwidth: float = 0.0, observer_only: bool = False) -> AFSMCConfig:
+               observer_bandwidth: float = 0.0, observer_only: bool = False,
+               composite_gain: float = 0.0) -> AFSMCConfig:
     """Tune AFSMC's ``r1, r2, k, dead_zone`` like :func:`tune_pid` (same cost, same optimiser).
 
     Nelder-Mead over their log10 from (3e4, 1e4, 5e3, 20), at most ``maxfev`` evaluations; the
     surface (``c1``, ``tau``) and the rule base stay as in :data:`GAINS`. With
     ``observer_bandwidth > 0`` [rad/s] the disturbance observer's bandwidth is a fifth tuned
     parameter, started there (the same start for the other four, the same budget); with
-    ``observer_only`` it is the only one (the other gains kept as in :data:`GAINS`).
+    ``observer_only`` it is the only one (the other gains kept as in :data:`GAINS`). A
+    ``composite_gain > 0`` [s] (with the observer) is tuned as well, started there.
     """
     from scipy.optimize import minimize
 
@@ -336,13 +338,19 @@ def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=No
     nominal = nominal_model()
     params = PlantParams()
     base = GAINS['afsmc']
-    names = ('r1', 'r2', 'k', 'dead_zone') + (('observer_bandwidth',)
-                                               if observer_bandwidth > 0 else ())
-    start = [3.0e4, 1.0e4, 5.0e3, 20.0] + ([observer_bandwidth] if observer_bandwidth > 0 else [])
+    if composite_gain > 0 and not observer_bandwidth > 0:
+        raise ValueError('composite_gain needs an observer_bandwidth > 0 to start from')
+    names = ['r1', 'r2', 'k', 'dead_zone']
+    start = [3.0e4, 1.0e4, 5.0e3, 20.0]
     if observer_only:
         if not observer_bandwidth > 0:
             raise ValueError('observer_only needs an observer_bandwidth > 0 to start from')
-        names, start = names[-1:], start[-1:]
+        names, start = [], []
+    for name, value in (('observer_bandwidth', observer_bandwidth),
+                        ('composite_gain', composite_gain)):
+        if value > 0:
+            names.append(name)
+            start.append(value)
     calls = [0]
 
     def cost(z):
