@@ -24,10 +24,11 @@ prints what the main thread (the executor) and any busy thread were doing. A dum
 process while it runs (0.1-0.2 s), so the gap of those repetitions is longer than the stall.
 
 ``--transport udp`` runs the nodes with ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``, ``--transport
-udp-subnet`` adds ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``: with LOCALHOST (this suite's setting)
-Fast DDS 2.14 keeps its shared-memory transport in spite of the variable; each line says whether
-the survivor runs Fast DDS shared-memory threads (``dds.shm.*``). ``--env NAME=VALUE`` passes any
-other setting to the nodes (e.g. ``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS``).
+udp-subnet`` adds ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``: under LOCALHOST (this suite's setting)
+rmw_fastrtps installs its own shared-memory and UDPv4 transports, so the variable has no effect;
+each line says whether the survivor runs Fast DDS shared-memory threads (``dds.shm.*``).
+``--env NAME=VALUE`` passes any other setting to the nodes (e.g.
+``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS``).
 ``--executor single`` runs the nodes with rclpy's SingleThreadedExecutor instead of the
 EventsExecutor.
 
