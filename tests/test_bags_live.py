@@ -17,7 +17,11 @@ little (measured here: means within 1-5 %, maxima up to 1.7x apart; before the m
 commands on their own stamps, a run under a CPU hog gave TV 6.7 against the bag's 8.5 V/s). An
 earlier version restarted the node's window through a parameter and started the bag's span when the
 service call returned; on a loaded machine a transient between the two instants broke the
-comparison, so the spans are now defined by stamps on both sides.
+comparison, so the spans are now defined by stamps on both sides. The setpoints stop with the
+loop and the figures are taken once three consecutive ones agree: setpoints going on after the
+loop stopped slid the node's setpoint history past its frozen force window (735 -> 93 samples
+within a second), so the figure compared depended on when it was taken (a fresh-clone run under
+load: mean 0.51 against the bag's 0.17 N at equal counts).
 """
 from __future__ import annotations
 
@@ -103,16 +107,29 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
             m.force_accel = -10.0 * w * w * math.sin(w * tt)
             m.curvature_radius = float('inf')
             sp_pub.publish(m)
-        node.create_timer(0.005, publish_sine)
+        sine_timer = node.create_timer(0.005, publish_sine)
         # past the sine's start, one window
         ros_helpers.spin_until(ex, lambda: False, 1.0 + WINDOW)
-        # stop the loop: force and commands end, the metrics node's windows freeze
+        # stop the loop: setpoints, force and commands end, the metrics node's windows freeze
+        # (setpoints going on would slide its setpoint history past the frozen force window)
+        sine_timer.cancel()
         plant.send_signal(signal.SIGINT)
         ctrl.send_signal(signal.SIGINT)
         assert ros_helpers.spin_until(
             ex, lambda: plant.poll() is not None and ctrl.poll() is not None, 10)
+        # frozen windows: the node has taken every queued sample (a loaded node may still be
+        # working through its backlog while its timer publishes), so wait until three
+        # consecutive figures agree
+        def frozen():
+            if len(got) < 3:
+                return False
+            a, b, c = got[-3:]
+            return (a.samples == b.samples == c.samples
+                    and a.mean_abs_error == b.mean_abs_error == c.mean_abs_error
+                    and a.chattering_tv == b.chattering_tv == c.chattering_tv)
         n = len(got)
-        assert ros_helpers.spin_until(ex, lambda: len(got) > n + 2, 5)  # frozen windows, published
+        assert ros_helpers.spin_until(ex, lambda: len(got) > n + 2 and frozen(), 15), [
+            (m.samples, m.mean_abs_error, m.chattering_tv) for m in got[-5:]]
         live = got[-1]
     finally:
         outs = {p.args[0]: ros_helpers.stop(p) for p in procs}
@@ -148,7 +165,19 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
     result = errors
     assert live.samples > 1000
     assert abs(result.samples - live.samples) <= 0.25 * live.samples
-    assert result.mean_abs_error == pytest.approx(live.mean_abs_error, rel=0.10)
-    assert result.rms_error == pytest.approx(live.rms_error, rel=0.10)
+    # Sums over the window: the two sample sets differ by what either side dropped (both best
+    # effort), each dropped sample by at most the largest error; beyond that 10 %. With equal
+    # counts this is the plain 10 % on the mean and the mean square. (A stall of the machine
+    # drops samples on the metrics node exactly while the loop is disturbed: one local run here
+    # had 150 of 3800 samples missing where the error was up to 48 N, means 2.39 against 3.78 N.)
+    dn = abs(result.samples - live.samples)
+    big = max(result.max_abs_error, live.max_abs_error)
+    s_bag, s_node = result.mean_abs_error * result.samples, live.mean_abs_error * live.samples
+    q_bag, q_node = result.rms_error ** 2 * result.samples, live.rms_error ** 2 * live.samples
+    assert abs(s_node - s_bag) <= dn * big + 0.10 * s_bag, (s_node, s_bag, dn, big)
+    assert abs(q_node - q_bag) <= dn * big ** 2 + 0.20 * q_bag, (q_node, q_bag, dn, big)
+    if dn <= 0.01 * result.samples:
+        assert result.mean_abs_error == pytest.approx(live.mean_abs_error, rel=0.10)
+        assert result.rms_error == pytest.approx(live.rms_error, rel=0.10)
     assert 0.5 * live.max_abs_error <= result.max_abs_error <= 2.0 * live.max_abs_error
     assert commands.chattering_tv == pytest.approx(live.chattering_tv, rel=0.25)
