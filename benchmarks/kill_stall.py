@@ -132,11 +132,14 @@ class Observer:
         self.node.destroy_node()
 
 
-def start(name, domain_id, env, logdir, rep, executor, ros_args=()):
+def start(name, domain_id, env, logdir, rep, executor, ros_args=(), exe=''):
+    """Start an installed node (or ``exe`` instead of it) with its output in a log file."""
     log = open(Path(logdir) / f'{rep:02d}_{name}.log', 'w')
     args = ['--executor', executor] if executor != 'events' and name != 'virtual_io' else []
     if ros_args:
         args += ['--ros-args', *ros_args]
+    if exe:
+        return subprocess.Popen([exe, *args], env=env, stdout=log, stderr=subprocess.STDOUT), log
     return ros_helpers.start(PKG[name], name, domain_id, args=args, env=env, stdout=log,
                              stderr=subprocess.STDOUT), log
 
@@ -308,7 +311,8 @@ def one_bridge_run(rep, args, domain_id, env, logdir, ctx):
                            ('daq_bridge', [f'port:={port}', 'rate:=500.0']),
                            ('controller', ['rate:=500.0'])):
         pairs = [x for a in ros_args for x in ('-p', a)]
-        procs[name], log = start(name, domain_id, env, logdir, rep, args.executor, pairs)
+        exe = args.bridge_exe if name == 'daq_bridge' else ''
+        procs[name], log = start(name, domain_id, env, logdir, rep, args.executor, pairs, exe)
         logs.append(log)
     ob = Observer(ctx)
     res = {'rep': rep}
@@ -348,6 +352,7 @@ def one_bridge_run(rep, args, domain_id, env, logdir, ctx):
         last_cmd = max((c[0] for c in ob.cmd if c[0] <= t_kill + 0.5), default=np.nan)
         res['bridge_gap'], _, at = max_gap([a[0] for a in ob.applied], lo, hi)
         res['bridge_gap_at'] = at - t_kill
+        res['bridge_rx_gap'], _, _ = max_gap([a[1] for a in ob.applied], lo, hi)
         res['module_gap'], _, at = max_gap([m[0] for m in ob.module], lo, hi)
         res['module_gap_at'] = at - t_kill
         safe = [a for a in ob.applied if a[0] > last_cmd and a[2]]
@@ -371,7 +376,8 @@ def report_bridge(res):
     if 'error' in res:
         return f'{res["rep"]:>3}  {res["error"]}'
     return (f'{res["rep"]:>3}  bridge: largest valve_applied gap {1e3 * res["bridge_gap"]:7.1f} ms '
-            f'at kill{res["bridge_gap_at"]:+.3f} s, safe write {1e3 * res["safe"]:7.1f} ms after '
+            f'at kill{res["bridge_gap_at"]:+.3f} s (received {1e3 * res["bridge_rx_gap"]:.0f} ms), '
+            f'safe write {1e3 * res["safe"]:7.1f} ms after '
             f'the last command; virtual_io: largest report gap {1e3 * res["module_gap"]:6.1f} ms '
             f'at kill{res["module_gap_at"]:+.3f} s, output 0 V reported '
             f'{1e3 * res["output_zero"]:7.1f} ms after it, watchdog expiries {res["expiries"]}; '
@@ -397,6 +403,9 @@ def main(argv=None) -> int:
     ap.add_argument('--cell', choices=('sim', 'bridge'), default='sim',
                     help='sim: plant_sim + controller; bridge: virtual_io + daq_bridge + '
                          'controller (the controller is the victim)')
+    ap.add_argument('--bridge-exe', default='', metavar='PATH',
+                    help='with --cell bridge: run this executable instead of the installed '
+                         'daq_bridge (to try a change to it)')
     ap.add_argument('--victim', choices=('controller', 'plant_sim'), default='controller')
     ap.add_argument('-n', type=int, default=10, help='repetitions (default 10)')
     ap.add_argument('--window', type=float, default=4.0, help='seconds watched after the kill')
