@@ -174,7 +174,8 @@ def test_scalar_paths_equal_batch_path_at_random_states(backend, seed, composite
     n = 24
     cfg = AFSMCConfig(observer_bandwidth=float(rng.uniform(20.0, 400.0)),
                       r1=float(rng.uniform(1e3, 5e4)), r2=float(rng.uniform(1e3, 5e4)),
-                      composite_gain=composite)
+                      composite_gain=composite,
+                      composite_effort_max=float(rng.uniform(0.2, 2.0)) if composite else math.inf)
     batch = make_controller('afsmc', cfg, NOMINAL, batch=n)
     singles = [AFSMCController(cfg, NOMINAL, backend=backend) for _ in range(n)]
     limited = []
@@ -257,6 +258,29 @@ def test_composite_adaptation_moves_the_disturbance_into_the_rule_base():
     assert fh[0.0][1] > 0.2 * d and fh[0.0][0] < 0.8 * d, fh
 
 
+def test_composite_term_left_out_above_the_effort_limit():
+    """``x'' = d + g u`` with d < 0: the held effort is +0.077 V (d / g_intake).
+
+    With ``composite_effort_max`` 0.05 V the composite term acts only in the first
+    milliseconds (effort below it) and the run ends as the plain law's (composite 0): measured
+    f_hat -13.008e3 against -13.007e3, z3 -6.992e3 against -6.993e3 N/s^2; with 1 V it acts
+    throughout and the rule base takes all of d (f_hat -20.000e3, z3 ~1e-9).
+    """
+    d = -2.0e4
+    base = dict(r1=2.0e4, r2=0.0, sigma=0.0, dead_zone=0.0, observer_bandwidth=60.0)
+    end = {}
+    for name, kw in (('plain', {}), ('gated', {'composite_gain': 0.01,
+                                               'composite_effort_max': 0.05}),
+                     ('open', {'composite_gain': 0.01, 'composite_effort_max': 1.0})):
+        ctrl = make_controller('afsmc', AFSMCConfig(**base, **kw), ZERO_F, deadband=FREE)
+        rec = _ideal_loop(ctrl, lambda x, v: d, _b(ZERO_F), 40.0, 2.0, x0=(40.0, 0.0))
+        assert np.all(rec['u'][-500:] > 0.05)
+        end[name] = (float(ctrl.estimates(40.0, 0.0)[0][0]), float(rec['z3'][-1]))
+    assert abs(end['open'][0] - d) < 0.02 * abs(d), end
+    assert abs(end['gated'][1]) > 0.2 * abs(d), end  # a share of d stays in z3, as plain
+    assert abs(end['gated'][0] - end['plain'][0]) < 0.01 * abs(d), end
+
+
 # --------------------------------------------------------------------------- configuration
 @pytest.mark.parametrize('value, words', [
     (-1.0, 'observer_bandwidth must be >= 0'), (math.nan, 'observer_bandwidth must be finite'),
@@ -276,6 +300,10 @@ def test_validate_refuses_bad_bandwidths_with_a_reason(value, words):
     ({'composite_gain': -1e-3, 'observer_bandwidth': 60.0}, 'composite_gain must be >= 0'),
     ({'composite_gain': math.nan, 'observer_bandwidth': 60.0}, 'composite_gain must be finite'),
     ({'composite_gain': 1e-3}, 'composite_gain > 0 needs the disturbance observer'),
+    ({'composite_effort_max': 0.0}, 'composite_effort_max must be > 0'),
+    ({'composite_effort_max': -1.0}, 'composite_effort_max must be > 0'),
+    ({'composite_effort_max': math.nan}, 'composite_effort_max must be > 0'),
+    ({'composite_effort_max': 'high'}, 'composite_effort_max must be > 0'),
 ])
 def test_validate_refuses_bad_composite_gains_with_a_reason(kw, words):
     with pytest.raises(ValueError, match=words):

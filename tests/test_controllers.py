@@ -524,7 +524,7 @@ _LAWS = [
             'transfer_time': 0.002,
         },
     ),
-    ('afsmc', {'observer_bandwidth': 80.0, 'composite_gain': 1e-3}),
+    ('afsmc', {'observer_bandwidth': 80.0, 'composite_gain': 1e-3, 'composite_effort_max': 1.0}),
 ]
 
 

@@ -152,6 +152,9 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.composite_gain', 'AFSMC composite adaptation: the adaptive laws driven by '
           "s + composite_gain * z3 (the observer's prediction-error estimate) instead of s; "
           'needs observer_bandwidth > 0; 0: off.', 's', 0.0, 1.0),
+        S('afsmc.composite_effort_max', 'AFSMC composite adaptation: no composite term while '
+          'the applied effort exceeds this (near the force ceiling; inf: never).', 'V', 0.0, inf,
+          allow_inf=True),
     ], 'adrc': [
         S('adrc.wc', 'ADRC controller bandwidth (kp = wc^2, kd = 2 wc).', 'rad/s', 0.1, 1e5),
         S('adrc.wo', 'ADRC observer bandwidth (three ESO poles at -wo).', 'rad/s', 0.1, 1e6),

@@ -74,7 +74,9 @@ Composite adaptation (``composite_gain`` ``k_c > 0`` [s], with the observer; 0 =
 adaptive laws are driven by ``s + k_c z_3`` instead of ``s`` (``z_3`` is the observer's
 estimate of the fuzzy model's prediction error), so the rule base also learns what the
 observer sees and the observer is left with less; the gate (dead zone, adaptation region,
-``freeze_when_limited``) is the same.
+``freeze_when_limited``) is the same, and the composite term is left out while the applied
+effort exceeds ``composite_effort_max`` [V] (inf: never): near the force ceiling the valve is
+open wide and the force does not follow ``u``, so ``z_3`` holds that, not a model error.
 
 Initial parameters: ``theta_f0[l] = f_nom(z_l)`` at the rule centres ``z_l`` (for error inputs
 at ``x = operating_point + e_l``), ``theta_g0 = g_intake`` / ``g_exhaust`` (their mean for a
@@ -173,6 +175,9 @@ class AFSMCConfig(SlidingModeConfig):
     # composite adaptation: the adaptive laws driven by s + composite_gain * z3 (the observer's
     # estimate of the model's prediction error) instead of s; needs the observer; 0: off
     composite_gain: float = 0.0  # [s]
+    # no composite term while the applied effort exceeds this (near the force ceiling the valve
+    # is open wide and the force does not follow u: z3 holds that, not a model error) [V]
+    composite_effort_max: float = math.inf
 
     def validate(self) -> str | None:
         r = first_reason(
@@ -194,6 +199,11 @@ class AFSMCConfig(SlidingModeConfig):
             return r
         if not (isinstance(self.theta_f_bound, (int, float)) and self.theta_f_bound > 0):
             return f'theta_f_bound must be > 0 (may be inf), got {self.theta_f_bound!r}'
+        if not (isinstance(self.composite_effort_max, (int, float))
+                and not isinstance(self.composite_effort_max, bool)
+                and self.composite_effort_max > 0):
+            return ('composite_effort_max must be > 0 (may be inf), got '
+                    f'{self.composite_effort_max!r}')
         if self.composite_gain > 0.0 and not self.observer_bandwidth > 0.0:
             return ('composite_gain > 0 needs the disturbance observer (observer_bandwidth > 0), '
                     f'got composite_gain {self.composite_gain!r} with observer_bandwidth '
@@ -417,7 +427,8 @@ class AFSMCController(SlidingModeController):
         if c.freeze_when_limited:
             gate = gate & (u >= self._u_lo) & (u <= self._u_hi)
         if self._kc > 0.0:  # composite: the observer's prediction error drives it as well
-            s = s + self._kc * self.z3
+            kc = ops.where(u_applied <= c.composite_effort_max, self._kc, 0.0)
+            s = s + kc * self.z3
         self._adapt(ops, gate, s * h, u_applied, h)
 
     # ----------------------------------------------------------------- fuzzy parts of the law
