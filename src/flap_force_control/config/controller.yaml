@@ -69,6 +69,7 @@
       transfer_time: 0.05                     # [s] range 0.0001..10.0
       observer_bandwidth: 0.0                 # [rad/s] range 0.0..100000.0
       composite_gain: 0.0                     # [s] range 0.0..1.0
+      composite_effort_max: .inf              # [V] range 0.0..inf
     adrc:
       wc: 534.0                               # [rad/s] range 0.1..100000.0
       wo: 444.0                               # [rad/s] range 0.1..1000000.0

@@ -77,6 +77,7 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConf
   transfer_time: 0.05
   observer_bandwidth: 0.0
   composite_gain: 0.0
+  composite_effort_max: .inf
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults
   wc: 534.0
   wo: 444.0
