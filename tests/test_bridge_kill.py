@@ -14,7 +14,7 @@ What matters on a real cell: when the controller dies, the valve is exhausted wi
   printed: whether the bridge wrote it or the module's fieldbus watchdog zeroed it, and the
   largest gaps of the bridge loop's exchanges and of the module's reports.
 
-Finding, reported as expected-to-fail after the must-holds: now and then (about 1 kill in 6 here)
+Finding, reported as expected-to-fail after the must-holds: now and then (8 of 67 kills here)
 the safe output comes 1.0-3.1 s late, because the bridge's Modbus loop thread, which publishes
 ``force``, and virtual_io's executor, which publishes its reports and runs the virtual module's
 watchdog, block inside ``publish()`` on a Fast DDS shared-memory port mutex the killed controller
@@ -39,8 +39,8 @@ pytestmark = pytest.mark.ros
 COMMAND_TIMEOUT = 0.1
 #: Margin [s] over ``command_timeout`` for the module to report 0 V: its reports come every 50 ms
 #: and the machine is 2 shared cores. Measured here (load 4-6): the bridge's safe write 101-105 ms
-#: after the last command, the module's report of 0 V 105-153 ms after it (30 kills without the
-#: stall); the stall (RELIABILITY.md) shows as 1.0-3.1 s.
+#: after the last command, the module's report of 0 V 104-153 ms after it (59 kills without the
+#: stall, this test and kill_stall); the stall (RELIABILITY.md) shows as 1.0-3.1 s.
 MARGIN = 0.15
 KILLS = 3
 
