@@ -29,7 +29,11 @@ def main(argv=None) -> int:
     ap.add_argument('--latencies', type=float, nargs='+', default=[0.0, 0.001, 0.002])
     ap.add_argument('--bridge-executor', default='events', choices=('events', 'single'),
                     help="daq_bridge's executor (default %(default)s)")
+    ap.add_argument('--io-process', default='true', choices=('true', 'false', 'both'),
+                    help="daq_bridge's io_process: its Modbus loop in a child process (true, the "
+                         'default), in a thread (false), or both, case by case in one run')
     args = ap.parse_args(argv)
+    modes = ['true', 'false'] if args.io_process == 'both' else [args.io_process]
 
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
@@ -65,9 +69,9 @@ def main(argv=None) -> int:
             ex.spin_once(timeout_sec=0.02)
         return until() if until else True
 
-    print(f'{"rate Hz":>8} {"latency ms":>10} {"achieved Hz":>11} {"missed":>7} '
-          f'{"exchange us":>11} {"mean |e| N":>10}  link faults in the window')
-    for rate in args.rates:
+    print(f'{"io_process":>10} {"rate Hz":>8} {"latency ms":>10} {"achieved Hz":>11} '
+          f'{"missed":>7} {"exchange us":>11} {"mean |e| N":>10}  link faults in the window')
+    for rate, mode in [(r, m) for r in args.rates for m in modes]:
         diag.clear()   # statuses of the previous case's processes must not count for this one
         port = free_port()
         procs = [rh.start('flap_force_sim', 'virtual_io', domain,
@@ -75,7 +79,7 @@ def main(argv=None) -> int:
                           stdout=open(os.devnull, 'w')),
                  rh.start('flap_force_sim', 'daq_bridge', domain,
                           ['--executor', args.bridge_executor, '--ros-args', '-p',
-                           f'port:={port}', '-p', f'rate:={rate}'],
+                           f'port:={port}', '-p', f'rate:={rate}', '-p', f'io_process:={mode}'],
                           stdout=open(os.devnull, 'w')),
                  rh.start('flap_force_control', 'controller', domain,
                           ['--ros-args', '-p', f'rate:={rate}'], stdout=open(os.devnull, 'w'))]
@@ -109,7 +113,7 @@ def main(argv=None) -> int:
                 span = args.seconds + 1.2 + (time.monotonic() - t1 - 1.2)
                 err = [abs(f - 40.0) for t, f in force if t0 <= t <= t1]
                 mae = sum(err) / len(err) if err else math.nan
-                print(f'{rate:8.0f} {lat * 1e3:10.1f} {n / span:11.0f} {missed:7d} '
+                print(f'{mode:>10} {rate:8.0f} {lat * 1e3:10.1f} {n / span:11.0f} {missed:7d} '
                       f'{float(d1.get("exchange_mean_us", "nan")):11.0f} {mae:10.3f}  '
                       + ' '.join(f'{k} {v}' for k, v in faults.items()),
                       flush=True)

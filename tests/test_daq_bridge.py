@@ -74,8 +74,10 @@ def _mode(obs):
     return d[2].get('mode') if d else None
 
 
+@pytest.mark.parametrize('io_process', ['true', 'false'])
 def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros_context,
-                                                                             domain_id):
+                                                                             domain_id,
+                                                                             io_process):
     from rclpy.executors import SingleThreadedExecutor
 
     port = free_port()
@@ -83,7 +85,8 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
     procs = {'virtual_io': rh.start('flap_force_sim', 'virtual_io', domain_id, vio_args),
              'daq_bridge': rh.start('flap_force_sim', 'daq_bridge', domain_id,
                                     ['--ros-args', '-p', f'port:={port}', '-p', 'rate:=500.0',
-                                     '-p', 'reconnect_max:=0.5']),
+                                     '-p', 'reconnect_max:=0.5', '-p',
+                                     f'io_process:={io_process}']),
              'controller': rh.start('flap_force_control', 'controller', domain_id,
                                     ['--ros-args', '-p', 'rate:=500.0'])}
     obs = Observer(ros_context)
@@ -101,7 +104,8 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
         rh.spin_until(ex, lambda: False, 2.0)
         err = [abs(f - 40.0) for t, f in obs.force if t > t0]
         mae = float(np.mean(err))
-        print(f'closed loop through daq_bridge/virtual_io: mean |e| {mae:.3f} N over '
+        print(f'closed loop through daq_bridge/virtual_io (io_process {io_process}): mean |e| '
+              f'{mae:.3f} N over '
               f'{len(err)} samples')
         assert len(err) > 200 and mae < 2.0
         assert obs.level('daq_bridge: link') == 0

@@ -15,3 +15,4 @@
     stale_after: 0.25                         # [s] range 0.0..10.0 (read only)
     frame_id: "tool_contact"                  # (read only)
     diagnostics_period: 1.0                   # [s] range 0.05..60.0 (read only)
+    io_process: true                          # (read only)

@@ -1,7 +1,9 @@
 """``daq_bridge`` node: the controller drives a real cell's analog I/O over Modbus TCP.
 
-Each period (``rate``, in a thread of its own: the loop is the cell's clock) one Modbus TCP
-transaction writes the latest valve command and reads the analog inputs (FC 23 Read/Write Multiple
+Each period (``rate``, in a child process of its own, ``io_process``, or a thread: the loop is the
+cell's clock, and its command watchdog lives with it, :mod:`flap_force_sim.bridge_process`) one
+Modbus TCP transaction writes the latest valve command and reads the analog inputs (FC 23
+Read/Write Multiple
 Registers where the module has it, a FC 16 write and a FC 3/4 read otherwise, per I/O profile), and
 the node publishes exactly what ``plant_sim`` publishes, stamped at sampling (midway between request
 and response):
@@ -50,6 +52,7 @@ from flap_force_common.params import ParamSpec
 from flap_force_msgs.msg import ValveCommand
 
 from . import daq
+from .bridge_process import LoopProcess
 from .modbus_io import BridgeLoop, ModbusLink
 from .plant_sim_core import applied_fault
 
@@ -81,6 +84,11 @@ SPECS = [
               'cylinder_state.', read_only=True),
     ParamSpec('diagnostics_period', 1.0, 'Period of the /diagnostics output.', 's', 0.05, 60.0,
               read_only=True),
+    ParamSpec('io_process', True, 'Run the Modbus loop and the command watchdog in a child '
+              'process of their own, which keeps its period and zeroes the output on time '
+              'whatever this ROS process does (a DDS publish blocked for seconds on a killed '
+              "peer's shared-memory lock stops every thread of this process); false: a thread "
+              'of this process. Stamps then come from the system clock.', read_only=True),
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
 
@@ -143,12 +151,21 @@ class DaqBridgeNode(Node):
         pch = self.profile.channel('pressure')
         self._p_var = (pch.resolution * pch.sensitivity) ** 2 / 12.0
 
-        self.link = ModbusLink(self.profile, v['host'], v['port'], v['io_timeout'])
-        self.loop = BridgeLoop(
-            self.profile, self.link, v['rate'], self._command, self._on_sample, self._on_fault,
-            clock_ns=lambda: self.get_clock().now().nanoseconds,
-            backoff_initial=v['reconnect_initial'], backoff_max=v['reconnect_max'],
-            stale_after=v['stale_after'])
+        self._process = bool(v['io_process'])
+        if self._process:
+            self.loop = LoopProcess(
+                v['profile'], v['host'], v['port'], v['io_timeout'], v['rate'],
+                v['command_timeout'], self.u_safe, self._on_sample, self._on_fault,
+                backoff_initial=v['reconnect_initial'], backoff_max=v['reconnect_max'],
+                stale_after=v['stale_after'])
+            self.link = self.loop.link
+        else:
+            self.link = ModbusLink(self.profile, v['host'], v['port'], v['io_timeout'])
+            self.loop = BridgeLoop(
+                self.profile, self.link, v['rate'], self._command, self._on_sample,
+                self._on_fault, clock_ns=lambda: self.get_clock().now().nanoseconds,
+                backoff_initial=v['reconnect_initial'], backoff_max=v['reconnect_max'],
+                stale_after=v['stale_after'])
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set)
         self.loop.start()
@@ -157,6 +174,8 @@ class DaqBridgeNode(Node):
         changed, reason = rc.changed_values(SPECS_BY_NAME, params)
         if not reason:
             self.values.update(changed)
+            if self._process and 'command_timeout' in changed:
+                self.loop.set_command_timeout(changed['command_timeout'])
         return rc.result(reason)
 
     # ------------------------------------------------------------------------ command
@@ -169,6 +188,8 @@ class DaqBridgeNode(Node):
             self.stats['commands'] += 1
             if state == 'bad_command':
                 self.stats['bad_commands'] += 1
+            if self._process:
+                self.loop.set_command(u, self._last_cmd, state)
         if state == 'bad_command' and was != 'bad_command':
             self.publish_diagnostics()
 
@@ -186,6 +207,8 @@ class DaqBridgeNode(Node):
     def _on_sample(self, stamp_ns: int, decoded) -> None:
         if not self.context.ok():
             return
+        if self._process:
+            self._command()   # the node's own view of the watchdog (the child applies it)
         sec, nsec = divmod(stamp_ns, 1_000_000_000)
         vals = decoded.values
         self.stats['withheld'] += len(decoded.faults)
@@ -196,6 +219,8 @@ class DaqBridgeNode(Node):
             a.voltage = float(self.loop.written_volts)
             with self._lock:
                 state, cmd_fault = self.valve_state, self._cmd_fault
+            if self._process:   # what the child decided for this very exchange
+                state = self.loop.written_state
             link_fault = self.loop.written_fault
             a.safe_state = bool(link_fault) or state != 'active'
             a.fault = link_fault or applied_fault(state, cmd_fault)
