@@ -75,8 +75,12 @@ def main(argv=None) -> int:
                     help='largest mean |e| of any interval after warm-up [N] (default '
                          '%(default)s): a slow drift of the law (such as the AFSMC adaptation '
                          'drift that a memory-only soak missed) fails the soak')
+    ap.add_argument('--controller-param', action='append', default=[], metavar='NAME:=VALUE',
+                    help='a controller parameter for the run (repeatable), e.g. '
+                         'afsmc.observer_bandwidth:=61.0')
     args = ap.parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    ctrl_args = [x for p in args.controller_param for x in ('-p', p)]
 
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -88,7 +92,7 @@ def main(argv=None) -> int:
     domain = ros_helpers.unique_domain_id()
     tmp = tempfile.mkdtemp(prefix='soak_')
     spec = [('plant_sim', 'flap_force_sim', []),
-            ('controller', 'flap_force_control', []),
+            ('controller', 'flap_force_control', ctrl_args),
             ('setpoint_generator', 'flap_force_control',
              ['-p', 'mode:=sine', '-p', 'sine.preload:=70.0', '-p', 'sine.amplitude:=30.0',
               '-p', 'sine.frequency:=0.5', '-p', 'at_end:=loop']),
@@ -97,7 +101,8 @@ def main(argv=None) -> int:
     print(f'# soak.py  {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}; {os.cpu_count()} '
           f'cores, Python {sys.version.split()[0]}; {args.minutes:g} min, sample every '
           f'{args.interval:g} s after {args.warmup:g} s warm-up; domain {domain}; 1-min load '
-          f'{os.getloadavg()[0]:.2f} at start')
+          f'{os.getloadavg()[0]:.2f} at start'
+          + (f'; controller {" ".join(args.controller_param)}' if args.controller_param else ''))
     logs = {n: open(os.path.join(tmp, f'{n}.log'), 'w') for n, _, _ in spec}
     procs = {n: ros_helpers.start(pkg, n, domain, ['--ros-args', *a], stdout=logs[n])
              for n, pkg, a in spec}
