@@ -84,6 +84,10 @@ def test_commands_are_written_and_the_childs_watchdog_zeroes_the_output(module):
         assert _wait(lambda: samples[-1][4] == 'commanded_safe'
                      and mod.output_volts == prof.output.safe_voltage, 1.0)
         assert lp.stats['exchanges'] > 50 and lp.stats['connects'] == 1
+        # the hand-over time child -> parent is measured (what daq_bridge's timing status shows)
+        d = lp.take_delivery_max()
+        assert 0.0 < d < 1.0, d
+        assert lp.delivery_max < d or lp.delivery_max == 0.0
     finally:
         lp.stop()
     assert lp.stopped.is_set()

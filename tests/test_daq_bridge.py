@@ -109,6 +109,11 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
               f'{len(err)} samples')
         assert len(err) > 200 and mae < 2.0
         assert obs.level('daq_bridge: link') == 0
+        timing = obs.diag['daq_bridge: timing'][2]
+        if io_process == 'true':   # the child's hand-over to the ROS side, measured
+            assert 0.0 < float(timing['delivery_max_ms']) < 1000.0, timing
+        else:
+            assert 'delivery_max_ms' not in timing, timing
         # valve_applied: what each exchange wrote, stamped as the samples it read; the voltages
         # are the controller's own commands (passed through unchanged)
         active = [a for a in obs.applied[-500:] if not a[2]]

@@ -84,7 +84,7 @@ def _child(profile_spec, host, port, io_timeout, rate, loop_kwargs, cmd, timeout
 
     def on_sample(stamp_ns, decoded) -> None:
         out.put(('sample', stamp_ns, dict(decoded.values), dict(decoded.faults),
-                 loop.written_volts, loop.written_fault, decided[0]))
+                 loop.written_volts, loop.written_fault, decided[0], time.monotonic()))
 
     def on_fault(name, detail) -> None:
         out.put(('fault', name, detail, _snapshot(loop, link)))
@@ -152,6 +152,9 @@ class LoopProcess:
         self.written_volts = math.nan
         self.written_fault = ''
         self.written_state = 'waiting'   # the child's valve state behind written_volts
+        #: Longest time from the child's sample to its hand-over here since the last
+        #: :meth:`take_delivery_max` [s] (a late one means this ROS process was held up).
+        self.delivery_max = 0.0
         self.link = _Mirror(host=host, port=int(port))
         self.backoff = self.link           # ``backoff.current`` as BridgeLoop's
         self.stopped = threading.Event()   # the child has stopped (after writing safe)
@@ -199,6 +202,11 @@ class LoopProcess:
         if self._reader is not None:
             self._reader.join(timeout)
 
+    def take_delivery_max(self) -> float:
+        """Return :attr:`delivery_max` [s] and start a new window."""
+        d, self.delivery_max = self.delivery_max, 0.0
+        return d
+
     # ----------------------------------------------------------------------- mirror
     def _status(self, snap: dict) -> None:
         self.stats.update(snap['stats'])
@@ -222,7 +230,10 @@ class LoopProcess:
             kind = msg[0]
             if kind == 'sample':
                 (_, stamp, values, faults, self.written_volts, self.written_fault,
-                 self.written_state) = msg
+                 self.written_state, sent) = msg
+                delay = time.monotonic() - sent
+                if delay > self.delivery_max:
+                    self.delivery_max = delay
                 self.on_sample(stamp, Decoded(values, faults))
             elif kind == 'fault':
                 self._status(msg[3])

@@ -337,7 +337,10 @@ class DaqBridgeNode(Node):
                                  'periods': st['periods'], 'exchanges': st['exchanges'],
                                  'missed_periods': st['missed_periods'],
                                  'exchange_mean_us': rtt * 1e6,
-                                 'exchange_max_us': st['rtt_max'] * 1e6})
+                                 'exchange_max_us': st['rtt_max'] * 1e6,
+                                 # child -> this process, longest since the last status [ms]
+                                 **({'delivery_max_ms': 1e3 * self.loop.take_delivery_max()}
+                                    if self._process else {})})
 
     def publish_diagnostics(self):
         """Publish the link, valve and timing statuses on ``/diagnostics`` now."""
