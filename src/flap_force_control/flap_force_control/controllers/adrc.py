@@ -69,7 +69,7 @@ from flap_force_common.config import ConfigMixin, check_nonnegative, check_posit
 
 from .base import Controller, NominalModel
 
-__all__ = ['ADRCConfig', 'ADRCController', 'DISCRETISATIONS', 'eso_gains']
+__all__ = ['ADRCConfig', 'ADRCController', 'DISCRETISATIONS', 'eso_gains', 'eso_zoh_step']
 
 DISCRETISATIONS = ('zoh', 'euler')
 
@@ -101,6 +101,26 @@ class ADRCConfig(ConfigMixin):
             return (f'discretisation must be one of {", ".join(DISCRETISATIONS)}, '
                     f'got {self.discretisation!r}')
         return None
+
+
+def eso_zoh_step(z1, z2, z3, u_eff, x, h: float, gains):
+    """One update of the current discrete ESO (``"zoh"``) with the newest sample ``x``.
+
+    Predicts the triple integrator exactly over ``h`` [s] with the held effort ``u_eff`` (the
+    model's ``f + b u`` part the ESO does not estimate [N/s^2]) and corrects with the output
+    error; ``gains`` from :func:`eso_gains`. Works on floats and arrays alike.
+
+    Returns
+    -------
+    (z1, z2, z3)
+        Force [N], its rate [N/s] and the extended state [N/s^2].
+    """
+    l1, l2, l3 = gains
+    hh = 0.5 * h * h
+    p1 = z1 + h * z2 + hh * (z3 + u_eff)
+    p2 = z2 + h * (z3 + u_eff)
+    eo = x - p1
+    return p1 + l1 * eo, p2 + l2 * eo, z3 + l3 * eo
 
 
 def eso_gains(wo: float, h: float, discretisation: str = 'zoh') -> tuple[float, float, float]:
@@ -194,17 +214,11 @@ class ADRCController(Controller):
             if h != self._h:
                 self._h = h
                 self._l = eso_gains(self.config.wo, h, self.config.discretisation)
-            l1, l2, l3 = self._l
             z1, z2, z3, bu = self.z1, self.z2, self.z3, self._bu
             if self.config.discretisation == 'zoh':
-                hh = 0.5 * h * h
-                p1 = z1 + h * z2 + hh * (z3 + bu)
-                p2 = z2 + h * (z3 + bu)
-                eo = x - p1
-                self.z1 = p1 + l1 * eo
-                self.z2 = p2 + l2 * eo
-                self.z3 = z3 + l3 * eo
+                self.z1, self.z2, self.z3 = eso_zoh_step(z1, z2, z3, bu, x, h, self._l)
             else:
+                l1, l2, l3 = self._l
                 eo = x - z1
                 self.z1 = z1 + h * z2 + l1 * eo
                 self.z2 = z2 + h * (z3 + bu) + l2 * eo

@@ -95,7 +95,7 @@ import numpy as np
 
 from flap_force_common.config import check_finite, check_nonnegative, check_positive, first_reason
 
-from .adrc import eso_gains
+from .adrc import eso_gains, eso_zoh_step
 from .base import NominalModel
 from .fuzzy import FuzzySystem
 from .smc import SlidingModeConfig, SlidingModeController, reaching_law
@@ -392,15 +392,8 @@ class AFSMCController(SlidingModeController):
             if h != self._h_obs:
                 self._h_obs = h
                 self._l_obs = eso_gains(self._wo, h, 'zoh')
-            l1, l2, l3 = self._l_obs
-            z1, z2, z3, acc = self.z1, self.z2, self.z3, self._acc
-            hh = 0.5 * h * h
-            p1 = z1 + h * z2 + hh * (z3 + acc)
-            p2 = z2 + h * (z3 + acc)
-            eo = x - p1
-            self.z1 = p1 + l1 * eo
-            self.z2 = p2 + l2 * eo
-            self.z3 = z3 + l3 * eo
+            self.z1, self.z2, self.z3 = eso_zoh_step(self.z1, self.z2, self.z3, self._acc, x,
+                                                     h, self._l_obs)
         # the estimate acts inside the adaptation region only (the robust part alone outside)
         d = ops.where(ops.abs(s) <= c.adapt_limit, self.z3, 0.0 * self.z3)
         num = r - f - d
