@@ -93,7 +93,6 @@ class Observer:
         n.create_subscription(ValveCommand, 'valve_command', self._on_cmd, rc.SENSOR_QOS)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, rc.DIAGNOSTICS_QOS)
         self.sp_pub = n.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
-        self._ForceSetpoint = ForceSetpoint
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(n)
 
@@ -118,11 +117,24 @@ class Observer:
                                     int(vals['watchdog_expiries'])))
 
     def setpoint(self, force):
-        m = self._ForceSetpoint()
-        m.header.stamp = self.node.get_clock().now().to_msg()
-        m.force = float(force)
-        m.curvature_radius = float('inf')
-        self.sp_pub.publish(m)
+        self.sp_pub.publish(ros_helpers.flat_setpoint(self.node, force))
+
+    def engage(self, stream, settle):
+        """Publish the setpoint and wait until the loop is engaged; False if it never is.
+
+        Engaged: the last 200 rows of ``stream`` (the safe flag third) not safe, within 40 s;
+        then ``settle`` s more.
+        """
+        self.setpoint(SETPOINT)
+
+        def tracking():
+            recent = stream[-200:]
+            return len(recent) == 200 and not any(r[2] for r in recent)
+
+        if not self.spin(40.0, tracking):
+            return False
+        self.spin(settle)
+        return True
 
     def spin(self, seconds, predicate=None):
         return ros_helpers.spin_until(self.ex, predicate or (lambda: False), seconds)
@@ -228,16 +240,9 @@ def one_run(rep, args, domain_id, env, logdir, ctx):
     ob = Observer(ctx)
     res = {'rep': rep}
     try:
-        ob.setpoint(SETPOINT)
-
-        def tracking():
-            recent = ob.cmd[-200:]
-            return len(recent) == 200 and not any(c[2] for c in recent)
-
-        if not ob.spin(40.0, tracking):
+        if not ob.engage(ob.cmd, args.settle):
             res['error'] = 'the loop did not engage within 40 s'
             return res
-        ob.spin(args.settle)
         pid = procs[survivor].pid
         res['shm'] = any(name.startswith('dds.shm') for _, name, _, _ in task_states(pid))
         dumps = []
@@ -317,16 +322,9 @@ def one_bridge_run(rep, args, domain_id, env, logdir, ctx):
     ob = Observer(ctx)
     res = {'rep': rep}
     try:
-        ob.setpoint(SETPOINT)
-
-        def tracking():
-            recent = ob.applied[-200:]
-            return len(recent) == 200 and not any(a[2] for a in recent)
-
-        if not ob.spin(40.0, tracking):
+        if not ob.engage(ob.applied, args.settle):
             res['error'] = 'the loop did not engage within 40 s'
             return res
-        ob.spin(args.settle)
         dumps = {'daq_bridge': [], 'virtual_io': []}
         streams = {'daq_bridge': ob.applied, 'virtual_io': ob.module}
         t_kill = time.time()

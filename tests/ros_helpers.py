@@ -127,3 +127,19 @@ def spin_until(executor, predicate, timeout: float, step: float = 0.01) -> bool:
             return True
         executor.spin_once(timeout_sec=step)
     return bool(predicate())
+
+
+def flat_setpoint(node, force: float, rate: float = 0.0, accel: float = 0.0):
+    """Return a ``ForceSetpoint`` stamped now on ``node``'s clock, flat surface (radius inf).
+
+    ``force`` [N], ``rate`` [N/s], ``accel`` [N/s^2].
+    """
+    from flap_force_msgs.msg import ForceSetpoint
+
+    m = ForceSetpoint()
+    m.header.stamp = node.get_clock().now().to_msg()
+    m.force = float(force)
+    m.force_rate = float(rate)
+    m.force_accel = float(accel)
+    m.curvature_radius = float('inf')
+    return m

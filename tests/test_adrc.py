@@ -23,6 +23,20 @@ FIELDS = ('command', 'command_raw', 'limited', 'error', 'error_rate', 'sliding_v
           'f_hat', 'g_hat', 'effort')
 
 
+def rk4_hold(plant_f, b_true, x, u, h, sub):
+    """Integrate ``x'' = f(x, x') + b(u) u`` over ``h`` [s] with ``u`` held, ``sub`` RK4 steps."""
+    def rhs(s):
+        return np.array([s[1], plant_f(s[0], s[1]) + b_true(u) * u])
+    dt = h / sub
+    for _ in range(sub):
+        k1 = rhs(x)
+        k2 = rhs(x + 0.5 * dt * k1)
+        k3 = rhs(x + 0.5 * dt * k2)
+        k4 = rhs(x + dt * k3)
+        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
 def _ideal_loop(ctrl, plant_f, b_true, r, t_end, h=1e-3, x0=(0.0, 0.0), sub=20):
     """Close the loop on ``x'' = plant_f(x, x') + b_true(u) u`` (RK4 sub-steps, ZOH on u).
 
@@ -40,15 +54,7 @@ def _ideal_loop(ctrl, plant_f, b_true, r, t_end, h=1e-3, x0=(0.0, 0.0), sub=20):
         rec['u'].append(u)
         rec['f'].append(plant_f(x[0], x[1]) + (b_true(u) - ctrl._b(u)) * u)
 
-        def rhs(s, u=u):
-            return np.array([s[1], plant_f(s[0], s[1]) + b_true(u) * u])
-        dt = h / sub
-        for _ in range(sub):
-            k1 = rhs(x)
-            k2 = rhs(x + 0.5 * dt * k1)
-            k3 = rhs(x + 0.5 * dt * k2)
-            k4 = rhs(x + dt * k3)
-            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_hold(plant_f, b_true, x, u, h, sub)
     return {k: np.array(v) for k, v in rec.items()}
 
 

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from test_adrc import rk4_hold
 
 from flap_force_control.controller_specs import groups
 from flap_force_control.controllers import (
@@ -48,15 +49,7 @@ def _ideal_loop(ctrl, plant_f, b_true, r, t_end, h=1e-3, x0=(0.0, 0.0), sub=10):
         rec['u'].append(u)
         rec['z3'].append(ctrl.z3)
 
-        def rhs(s, u=u):
-            return np.array([s[1], plant_f(s[0], s[1]) + b_true(u) * u])
-        dt = h / sub
-        for _ in range(sub):
-            k1 = rhs(x)
-            k2 = rhs(x + 0.5 * dt * k1)
-            k3 = rhs(x + 0.5 * dt * k2)
-            k4 = rhs(x + dt * k3)
-            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_hold(plant_f, b_true, x, u, h, sub)
     return {k: np.array(v, dtype=float) for k, v in rec.items()}
 
 

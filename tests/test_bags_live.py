@@ -86,11 +86,7 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
             [p.poll() for p in procs]
         # ... and the recorder already writes the plant's streams (not only discovered them)
         assert ros_helpers.spin_until(ex, lambda: recorded['received'] > 3000, 30), recorded
-        sp = ForceSetpoint()
-        sp.header.stamp = node.get_clock().now().to_msg()
-        sp.force = 40.0
-        sp.curvature_radius = float('inf')
-        sp_pub.publish(sp)
+        sp_pub.publish(ros_helpers.flat_setpoint(node, 40.0))
         # approach and ramp (slow on a loaded machine: wait for the controller's word), settle
         assert ros_helpers.spin_until(ex, lambda: ctrl_mode['mode'] == 'track', 30), ctrl_mode
         ros_helpers.spin_until(ex, lambda: False, 1.0)
@@ -100,13 +96,9 @@ def test_recorded_run_matches_metrics_node(tmp_path, domain_id, ros_context):
 
         def publish_sine():
             tt = time.monotonic() - t_sine
-            m = ForceSetpoint()
-            m.header.stamp = node.get_clock().now().to_msg()
-            m.force = 40.0 + 10.0 * math.sin(w * tt)
-            m.force_rate = 10.0 * w * math.cos(w * tt)
-            m.force_accel = -10.0 * w * w * math.sin(w * tt)
-            m.curvature_radius = float('inf')
-            sp_pub.publish(m)
+            sp_pub.publish(ros_helpers.flat_setpoint(
+                node, 40.0 + 10.0 * math.sin(w * tt), 10.0 * w * math.cos(w * tt),
+                -10.0 * w * w * math.sin(w * tt)))
         sine_timer = node.create_timer(0.005, publish_sine)
         # past the sine's start, one window
         ros_helpers.spin_until(ex, lambda: False, 1.0 + WINDOW)

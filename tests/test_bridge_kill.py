@@ -72,7 +72,6 @@ class Observer:
             (_sec(m.header.stamp), m.voltage, m.safe_state, m.fault)), rc.SENSOR_QOS)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, rc.DIAGNOSTICS_QOS)
         self.pub = n.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
-        self.ForceSetpoint = ForceSetpoint
 
     def _on_diag(self, msg):
         for st in msg.status:
@@ -83,11 +82,7 @@ class Observer:
                                     int(vals['watchdog_expiries'])))
 
     def setpoint(self, force):
-        m = self.ForceSetpoint()
-        m.header.stamp = self.node.get_clock().now().to_msg()
-        m.force = float(force)
-        m.curvature_radius = math.inf
-        self.pub.publish(m)
+        self.pub.publish(rh.flat_setpoint(self.node, force))
 
     def mode(self):
         d = self.diag.get('controller: force loop')

@@ -45,11 +45,7 @@ def loop(domain_id, ros_context):
     ex.add_node(node)
 
     def setpoint(force):
-        m = ForceSetpoint()
-        m.header.stamp = node.get_clock().now().to_msg()
-        m.force = float(force)
-        m.curvature_radius = float('inf')
-        sp_pub.publish(m)
+        sp_pub.publish(ros_helpers.flat_setpoint(node, force))
 
     yield ex, got, setpoint, plant, ctrl
     outs = [ros_helpers.stop(p) for p in (ctrl, plant)]

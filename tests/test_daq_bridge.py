@@ -8,7 +8,6 @@
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -47,7 +46,6 @@ class Observer:
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
         self.pub = self.node.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
-        self.ForceSetpoint = ForceSetpoint
 
     def _on_force(self, m):
         self.force.append((time.monotonic(), m.wrench.force.z))
@@ -58,11 +56,7 @@ class Observer:
             self.diag[st.name] = (st.level, st.message, {k.key: k.value for k in st.values})
 
     def setpoint(self, force):
-        m = self.ForceSetpoint()
-        m.header.stamp = self.node.get_clock().now().to_msg()
-        m.force = float(force)
-        m.curvature_radius = math.inf
-        self.pub.publish(m)
+        self.pub.publish(rh.flat_setpoint(self.node, force))
 
     def level(self, name):
         d = self.diag.get(name)

@@ -75,7 +75,6 @@ class Loop:
                               rc.SENSOR_QOS)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, rc.DIAGNOSTICS_QOS)
         self.sp_pub = n.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
-        self._ForceSetpoint = ForceSetpoint
         self.set_client = n.create_client(SetParameters, '/plant_sim/set_parameters')
         self.reset_client = n.create_client(Trigger, '/plant_sim/reset')
         self._SetParameters, self._Trigger = SetParameters, Trigger
@@ -102,11 +101,7 @@ class Loop:
         return ros_helpers.spin_until(self.ex, predicate or (lambda: False), seconds)
 
     def setpoint(self, force):
-        m = self._ForceSetpoint()
-        m.header.stamp = self.node.get_clock().now().to_msg()
-        m.force = float(force)
-        m.curvature_radius = float('inf')
-        self.sp_pub.publish(m)
+        self.sp_pub.publish(ros_helpers.flat_setpoint(self.node, force))
 
     def _call(self, client, request, timeout=10.0):
         assert client.wait_for_service(timeout_sec=timeout), client.srv_name
