@@ -55,6 +55,7 @@ from . import daq
 from .bridge_process import LoopProcess
 from .modbus_io import BridgeLoop, ModbusLink
 from .plant_sim_core import applied_fault
+from .plant_sim_core import valve_command as command_voltage  # plant_sim's rules, one copy
 
 __all__ = ['DaqBridgeNode', 'SPECS', 'main', 'command_voltage']
 
@@ -91,19 +92,6 @@ SPECS = [
               'of this process. Stamps then come from the system clock.', read_only=True),
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
-
-
-def command_voltage(voltage: float, safe_state: bool, fault: str, u_safe: float):
-    """Apply the valve-command rules: ``(voltage [V], state, fault text)`` of one command.
-
-    As ``plant_sim``: a non-finite voltage is ``bad_command`` and ``safe_state`` is
-    ``commanded_safe``, both holding ``u_safe``; otherwise ``active`` at ``voltage``.
-    """
-    if not math.isfinite(voltage):
-        return u_safe, 'bad_command', f'non-finite voltage {voltage!r}'
-    if safe_state:
-        return u_safe, 'commanded_safe', fault
-    return float(voltage), 'active', ''
 
 
 class DaqBridgeNode(Node):
