@@ -87,8 +87,17 @@ def test_metrics_match_core_and_warn(setup):
     np.testing.assert_allclose(res.saturation_fraction, 0.1, rtol=1e-12)
     assert ros_helpers.spin_until(ex, lambda: any(
         abs(m.mean_abs_error - expected.mean_abs_error) < 1e-9 for m in got['metrics']), 5)
-    # mean |e| 0.32 N is below the 0.4 N warning: the status is OK and says the figure
-    ok = [s for a in got['diag'] for s in a.status if 'force tracking' in s.name]
+    # mean |e| 0.32 N is below the 0.4 N warning: the status is OK and says the figure. The
+    # status of the whole window can arrive after its metrics message (another topic), and one
+    # from before the last samples (saturated 20 % of 199, seen in a fresh-clone run) may be the
+    # newest received until then: judge the status that covers the same 400 samples.
+
+    def whole_window():
+        return [s for a in got['diag'] for s in a.status if 'force tracking' in s.name
+                and any(kv.key == 'saturation_fraction' and abs(float(kv.value) - 0.1) < 1e-6
+                        for kv in s.values)]
+    assert ros_helpers.spin_until(ex, whole_window, 5), got['diag'][-1:]
+    ok = whole_window()
     assert ok and ok[-1].level == b'\x00', ok[-1] if ok else got['diag']
 
 
