@@ -231,3 +231,73 @@ def test_run_profile_batch_and_bad_input():
         one.run_profile(bad, 1e-3)
     with pytest.raises(ValueError, match='dt'):
         one.run_profile(np.ones(3), 0.0)
+
+
+def test_run_intervals_of_one_period_equal_run_profile():
+    """Intervals of one sensor period each, sampled at their ends, are run_profile's samples."""
+    p = PlantParams().replace(sensor_noise_rms=0.0, **SPRING)
+    u = np.array([command(k) for k in range(250)])
+    a = PneumaticPlant(p, seed=3, backend='numba')
+    b = PneumaticPlant(p, seed=3, backend='numba')
+    ref = a.run_profile(u, 1e-3)
+    out = b.run_intervals(u, np.full(u.size, 1e-3))
+    np.testing.assert_allclose(out.time, ref.time, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out.force, ref.force, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(out.pressure, ref.pressure, rtol=1e-12, atol=1e-6)
+    assert b.time == pytest.approx(a.time, abs=1e-12)
+
+
+@pytest.mark.parametrize('spring, atol', [({}, 1e-3), (SPRING, 2e-2)])
+def test_run_intervals_follow_irregular_ticks_as_step_and_sample(spring, atol):
+    """Irregular intervals: the compiled replay is plant_sim's tick loop (step, then sample).
+
+    To the integration's accuracy, not to the bit: step also cuts an interval at the sensor
+    instants. Each sample is the state at its interval's end. With the return spring the wheel
+    lifts off and touches down again, where the contact force has a kink (measured 5e-3 N
+    apart at dt_sim 5e-6 s, 9e-3 N at 1e-4 s; without lift-off 4e-5 N at 1e-4 s).
+    """
+    p = PlantParams().replace(sensor_noise_rms=0.0, **spring)
+    rng = np.random.default_rng(5)
+    h = np.clip(1e-3 + 4e-4 * rng.standard_normal(250), 1e-4, None)
+    h[[40, 150]] = 6e-3                                   # two late ticks
+    u = np.array([command(k) for k in range(h.size)])
+    loop = PneumaticPlant(p, seed=3, backend='numba', dt_sim=1e-4)
+    F = []
+    for uj, hj in zip(u, h, strict=True):
+        loop.step(uj, hj)
+        F.append(loop.sample().force[0])
+    for backend in ('numba', 'python'):
+        rep = PneumaticPlant(p, seed=3, backend=backend, dt_sim=1e-4)
+        out = rep.run_intervals(u, h)
+        np.testing.assert_allclose(out.time, np.cumsum(h), atol=1e-12)
+        np.testing.assert_allclose(out.force[:, 0], F, rtol=0, atol=atol, err_msg=backend)
+        assert rep.time == pytest.approx(loop.time, abs=1e-12)
+    assert np.ptp(F) > 20.0                               # the profile moved the force
+
+
+def test_sample_reads_the_present_state_with_fresh_noise():
+    p = PlantParams().replace(sensor_noise_rms=0.0)
+    plant = PneumaticPlant(p, seed=1, backend='numba')
+    plant.reset(force=40.0)
+    plant.step(8.0, 1.7e-3)            # ends between sensor instants
+    held = plant.measure().force[0]
+    now = plant.sample().force[0]
+    assert now == pytest.approx(plant._X[5, 0] + p.sensor_bias, abs=1e-12)
+    assert now != held                 # the held sample is from the last sensor instant
+    assert plant.measure().force[0] == now
+    noisy = PneumaticPlant(PlantParams(), seed=1, backend='numba')
+    assert noisy.sample().force[0] != noisy.sample().force[0]
+
+
+@pytest.mark.parametrize('u, h, match', [
+    (np.ones(3), np.array([1e-3, 0.0, 1e-3]), 'interval 1'),
+    (np.ones(3), np.array([1e-3, np.nan, 1e-3]), 'interval 1'),
+    (np.array([1.0, np.inf]), np.full(2, 1e-3), 'u_volts must be finite: interval 1'),
+    (np.ones(3), np.full(2, 1e-3), 'same length'),
+])
+def test_run_intervals_refuses_bad_input(u, h, match):
+    with pytest.raises(ValueError, match=match):
+        PneumaticPlant(PlantParams(), backend='numba').run_intervals(u, h)
+    with pytest.raises(ValueError, match='one plant'):
+        PneumaticPlant([PlantParams(), PlantParams()], backend='numba').run_intervals(
+            np.ones(2), np.full(2, 1e-3))

@@ -38,7 +38,8 @@ from numba.extending import register_jitable
 from .equations import FIELDS, contact_force, rhs, rk4
 from .flow import pressure_ratio, tau_s
 
-__all__ = ['FIELDS', 'pack', 'rk4_one', 'rk4_batch', 'run_profile_one', 'contact_one', 'warm_up']
+__all__ = ['FIELDS', 'pack', 'rk4_one', 'rk4_batch', 'run_profile_one', 'run_intervals_one',
+           'contact_one', 'warm_up']
 
 # the plain-float functions of the one source, compiled where the kernels call them and inlined
 # at numba's IR level (as separate functions the calls and the coefficient-row views cost about
@@ -164,6 +165,41 @@ def run_profile_one(X, C, t, k, fs, dt, Scmd, dt_sim, lam_static, sig_over_fc0, 
 
 
 @njit(cache=True, error_model='numpy')
+def run_intervals_one(X, C, t, h, Scmd, dt_sim, lam_static, sig_over_fc0, a_bound0,
+                      stable_step, max_substeps, ripple, wav, wear, out_f, out_p):
+    """Plant 0 of ``X`` through intervals of their own lengths, sampled at each interval's end.
+
+    Interval ``j`` holds the valve-area command ``Scmd[j]`` [m^2] for ``h[j]`` [s] (> 0); at
+    its end the sensor-filter state (``X[5]``, force [N]) and the chamber pressure
+    (``X[1]``, [Pa]) are stored in ``out_f[j]``, ``out_p[j]``. Sub-steps as in
+    :func:`run_profile_one` (at most ``dt_sim``, more where the friction is stiff). For the
+    replay of a recording whose valve side ran irregular periods (``identify``).
+
+    Returns
+    -------
+    (t, done, status)
+        Plant time [s] after the last finished interval, number of intervals finished, and
+        0 (finished), 1 (state became non-finite) or 2 (too stiff).
+    """
+    for j in range(Scmd.shape[0]):
+        T = h[j]
+        if T > 1e-15:
+            n0 = math.ceil(T / dt_sim * (1.0 - 1e-12))
+            lam = sig_over_fc0 * (abs(X[3, 0]) + a_bound0 * T)
+            if lam_static > lam:
+                lam = lam_static
+            if not lam * T < max_substeps * stable_step:
+                return t, j, 2
+            nsub = max(1, n0, math.ceil(T * lam / stable_step))
+            if not rk4_one(X, C, t, T / nsub, nsub, Scmd[j], ripple, wav, wear):
+                return t, j, 1
+            t = t + T
+        out_f[j] = X[5, 0]
+        out_p[j] = X[1, 0]
+    return t, Scmd.shape[0], 0
+
+
+@njit(cache=True, error_model='numpy')
 def contact_one(C, t, lx, v, wav, wear):
     """Damped contact force (>= 0) [N] of plant 0 at position ``lx`` [m], speed ``v`` [m/s]."""
     return contact_force(C[0], t, lx, v, wav, wear)
@@ -171,7 +207,7 @@ def contact_one(C, t, lx, v, wav, wear):
 
 _warm = False
 #: Compiled entry points (each has its own cache entry).
-_KERNELS = ('rk4_one', 'rk4_batch', 'contact_one', 'run_profile_one')
+_KERNELS = ('rk4_one', 'rk4_batch', 'contact_one', 'run_profile_one', 'run_intervals_one')
 
 
 def _sources_hash() -> str:
@@ -228,4 +264,6 @@ def warm_up() -> None:
     out = np.zeros(2)
     run_profile_one(X, C, 0.0, 0, 1.0, 1e-6, np.zeros(1), 1e-6, 1.0, 1.0, 1.0, 2.5, 10,
                     False, False, False, out, out.copy(), out.copy())
+    run_intervals_one(X, C, 0.0, np.full(1, 1e-6), np.zeros(1), 1e-6, 1.0, 1.0, 1.0, 2.5, 10,
+                      False, False, False, out, out.copy())
     _warm = True

@@ -866,6 +866,102 @@ class PneumaticPlant:
                                      f'more than {MAX_SUBSTEPS} sub-steps in one interval')
         return ProfileSamples(out_t[:m].copy(), y[:, None], yp[:, None])
 
+    def run_intervals(self, u_volts, h) -> "ProfileSamples":
+        """Play valve commands held for intervals of their own lengths, sampled at each end.
+
+        Interval ``j`` holds ``u_volts[j]`` for ``h[j]`` seconds; the sensors are read at its
+        end (as :meth:`sample` after each :meth:`step`), not on the sensor clock. For the
+        replay of a recording whose valve side ran irregular periods: ``plant_sim``'s ticks
+        and a DAQ bridge's exchanges each read the force and then hold one voltage until the
+        next, and their ``valve_applied`` stamps say when. One plant only. On the numba backend
+        one compiled call; otherwise a loop over :meth:`step` (the same to the integration's
+        accuracy, not to the bit: :meth:`step` also cuts at the sensor instants).
+
+        Parameters
+        ----------
+        u_volts : array_like, shape (K,)
+            Valve voltage of each interval [V].
+        h : array_like, shape (K,)
+            Length of each interval [s], > 0.
+
+        Returns
+        -------
+        ProfileSamples
+            Times of the interval ends [s], shape (K,); force [N] and chamber pressure [Pa]
+            read there, shape (K, 1) (biased and noisy, as :meth:`sample`).
+
+        Raises
+        ------
+        ValueError
+            More than one plant, non-finite command, or a length that is not positive.
+        FloatingPointError
+            The state became non-finite or too stiff; the plant's time is where the failing
+            interval began.
+        """
+        if self.n != 1:
+            raise ValueError(f'run_intervals plays one plant, this one has {self.n}')
+        U = np.asarray(u_volts, dtype=float).reshape(-1)
+        H = np.asarray(h, dtype=float).reshape(-1)
+        if U.shape != H.shape:
+            raise ValueError(f'u_volts and h must have the same length, got {U.size} and '
+                             f'{H.size}')
+        if not np.all(np.isfinite(U)):
+            raise ValueError(f'u_volts must be finite: interval '
+                             f'{int(np.flatnonzero(~np.isfinite(U))[0])} is not')
+        if not np.all(np.isfinite(H) & (H > 0.0)):
+            bad = int(np.flatnonzero(~(np.isfinite(H) & (H > 0.0)))[0])
+            raise ValueError(f'h must be positive seconds: interval {bad} is {H[bad]!r}')
+        K = U.size
+        c = self._c
+        t_start = float(self._t)
+        if self._nb is None:
+            F = np.empty(K)
+            P = np.empty(K)
+            for j in range(K):
+                self.step(U[j], H[j])
+                F[j] = self._X[5, 0]
+                P[j] = self._X[1, 0]
+            t = self._t
+        else:
+            q = self._q1
+            Scmd = _area_command(np.clip(U, q[0], q[1]), q[2], q[3], q[4], q[5])
+            F = np.empty(K)
+            P = np.empty(K)
+            X = self._X
+            if not X.flags.c_contiguous:
+                X = self._X = np.ascontiguousarray(X)
+            t, done, status = self._nb.run_intervals_one(
+                X, self._coeff_matrix(), t_start, H, Scmd, self.dt_sim,
+                float(self._lam_static), self._sig_over_fc0, self._a_bound0, STABLE_STEP,
+                MAX_SUBSTEPS, c.has_ripple, c.has_wav, c.has_wear, F, P)
+            self._t = float(t)
+            self._k = math.floor(self._t * self._fs + 1e-9) + 1
+            if status == 1:
+                raise FloatingPointError(f'plant state became non-finite after t = {t!r} s')
+            if status == 2:
+                raise FloatingPointError(f'plant state diverged or too stiff after t = {t!r} s: '
+                                         f'needs more than {MAX_SUBSTEPS} sub-steps in one '
+                                         'interval')
+        z = self._rng.standard_normal(K * (2 if self._pnoise else 1)).reshape(K, -1)
+        y = F + c.bias[0] + c.noise[0] * z[:, 0]
+        yp = P + c.pnoise[0] * z[:, 1] if self._pnoise else P.copy()
+        if K:
+            self._y = y[-1:].copy()
+            self._yp = yp[-1:].copy()
+        return ProfileSamples(t_start + np.cumsum(H), y[:, None], yp[:, None])
+
+    def sample(self) -> Measurement:
+        """Read the sensors now, off the sensor clock, and return :meth:`measure`.
+
+        The force and pressure samples are taken at the present state (with fresh noise) and
+        held from here, as a DAQ that reads the sensor at each exchange; between calls
+        :meth:`step` still samples at the sensor instants ``k / sensor_rate``. ``plant_sim``
+        reads its sensors this way at every tick, so that a published sample is the state at
+        its stamp, whatever the tick's jitter.
+        """
+        self._sample()
+        return self.measure()
+
     def measure(self) -> Measurement:
         """Latest sensor readings.
 

@@ -5,7 +5,9 @@ the sensor rate advances the plant by the wall time elapsed since the previous t
 of at most ``dt_sim`` inside the core), holding the last valve command (zero-order hold), and
 publishes what the cell's sensors would report:
 
-* ``force`` (``geometry_msgs/WrenchStamped``): the force-sensor sample in ``wrench.force.z`` [N];
+* ``force`` (``geometry_msgs/WrenchStamped``): the force-sensor sample in ``wrench.force.z`` [N],
+  read at the tick (as a DAQ reads its input at each exchange) and stamped with the instant the
+  plant was advanced to;
 * ``chamber_pressure`` (``sensor_msgs/FluidPressure``): chamber pressure, absolute [Pa], with the
   variance of the simulated pressure noise [Pa^2];
 * ``cylinder_state`` (``sensor_msgs/JointState``): one prismatic joint ``spindle_slide``, position
@@ -328,6 +330,7 @@ class PlantSimNode(Node):
 
     def _tick(self):
         now = time.monotonic()
+        stamp = self.get_clock().now().to_msg()   # the instant the plant is advanced to
         st = self.stats
         dt = core.catch_up(now - self._last_wall, self.period, self.values['max_catchup'], st)
         self._last_wall = now
@@ -347,7 +350,7 @@ class PlantSimNode(Node):
             self.faults.advance(dt)
             self.plant.step(self.faults.voltage(self._u_cmd), dt)
         try:
-            self._publish_measurement()
+            self._publish_measurement(stamp)
         except Exception:  # noqa: BLE001 - a shutdown racing the tick invalidates the publishers
             if self.context.ok():
                 raise
@@ -358,9 +361,8 @@ class PlantSimNode(Node):
         if work > self._work_max:
             self._work_max = work
 
-    def _publish_measurement(self):
-        m = self.plant.measure()
-        stamp = self.get_clock().now().to_msg()
+    def _publish_measurement(self, stamp):
+        m = self.plant.sample()   # the sensors read at this tick, whatever its jitter
         f = self._msg_force
         f.header.stamp = stamp
         f.wrench.force.z = float(m.force[0]) + self.faults.offset

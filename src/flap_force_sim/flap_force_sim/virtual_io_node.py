@@ -121,7 +121,9 @@ class VirtualIoNode(Node):
             self.plant.step(volts, dt)
             self.stats['steps'] += 1
             self._last = now
-        m = self.plant.measure()
+            m = self.plant.sample()   # the module's inputs read now
+        else:
+            m = self.plant.measure()
         return {'force': float(m.force[0]), 'pressure': float(m.pressure[0]),
                 'position': float(m.position[0])}
 
