@@ -147,6 +147,84 @@ def test_valve_applied_gives_the_valve_sides_timing_through_jittered_commands(tm
     assert rms_a < 0.8 * rms_c, (rms_a, rms_c)
 
 
+@pytest.fixture(scope='module')
+def jittered(tmp_path_factory):
+    """Record a cell whose valve side ticks irregularly (plant_sim on a busy machine)."""
+    hp = hidden_params(3)
+    ex = ExcitationProfile(start_time=1.0, duration=11.0, seed=1)
+    rec = ident.record_closed_loop(hp, ex, 12.0, seed=4, tick_jitter=3e-4)
+    path = tmp_path_factory.mktemp('jittered') / 'bag'
+    ident.write_bag(path, rec, topics=('force', 'valve_command', 'chamber_pressure',
+                                       'cylinder_state', 'valve_applied'))
+    return hp, rec, path
+
+
+def test_exact_replay_follows_the_valve_sides_own_ticks(jittered):
+    """With valve_applied the periods are the valve side's intervals, not a grid.
+
+    A grid rounds the jittered ticks to the median period (each hold timing tried); the exact
+    replay integrates each interval as the valve side did. Measured: 0.109 N (sensor noise
+    0.1 N) against the grid's best 0.153 N (tick jitter 0.3 ms RMS).
+    """
+    hp, rec, path = jittered
+    r = ident.load_bag(path)
+    d = ident.prepare(r)
+    assert r.command_source == 'valve_applied' and d.exact
+    np.testing.assert_allclose(d.h, np.diff(rec.force_t)[:d.h.size], atol=2e-9)
+    np.testing.assert_allclose(d.u[:d.h.size], rec.command[:d.h.size])
+    exact = ident.rms_error(hp, d, 0.5)
+    grid = min(ident.rms_error(hp, ident.prepare(r, lead=lead, exact=False), 0.5)
+               for lead in ident.APPLIED_LEADS)
+    assert exact < 0.13, exact
+    assert exact < 0.85 * grid, (exact, grid)
+
+
+def test_exact_replay_through_dropped_messages(jittered):
+    """A best-effort recorder drops samples: each is a period boundary the other stream gives.
+
+    Periods ending without a force sample are left out of the residuals; a period whose
+    valve_applied was dropped holds the voltage before it.
+    """
+    hp, rec, _ = jittered
+    rng = np.random.default_rng(2)
+    keep_f = rng.random(rec.force.size) > 0.02
+    keep_c = rng.random(rec.command.size) > 0.02
+    keep_f[0] = keep_c[0] = True
+    lossy = dataclasses.replace(
+        rec, force_t=rec.force_t[keep_f], force=rec.force[keep_f],
+        pressure_t=rec.pressure_t[keep_f], pressure=rec.pressure[keep_f],
+        position_t=rec.position_t[keep_f], position=rec.position[keep_f],
+        velocity=rec.velocity[keep_f], command_t=rec.command_t[keep_c],
+        command=rec.command[keep_c], safe=rec.safe[keep_c], command_source='valve_applied')
+    d = ident.prepare(lossy)
+    full = ident.prepare(dataclasses.replace(rec, command_source='valve_applied'))
+    # the union of the stamps: every tick is a boundary but where both messages were lost
+    both = int(np.sum(~keep_f[1:full.ts.size + 1] & ~keep_c[1:full.ts.size + 1]))
+    assert np.all(np.isin(np.round(d.ts * 1e7), np.round(full.ts * 1e7)))
+    assert full.ts.size - both - 3 <= d.ts.size <= full.ts.size
+    assert 0.96 < np.mean(d.valid) < 0.99                 # the ~2 % without a force sample
+    assert ident.rms_error(hp, d, 0.5) < ident.rms_error(hp, full, 0.5) + 0.05
+
+
+def test_windows_start_where_the_force_is_quiet(cell):
+    """Each replay window restarts where the recorded state is best known (the slide at rest)."""
+    _, train, _ = cell
+    d = ident.prepare(train)
+    starts = ident.window_starts(d, 0.5)
+    assert starts[0] == 0 and len(starts) >= 25
+    nominal = np.round(np.arange(0.5, d.duration, 0.5) / d.dt).astype(int)
+    for k in starts[1:]:
+        assert np.min(np.abs(nominal - k)) <= ident.START_SEARCH * 0.5 / d.dt + 1
+
+    def quiet(k):
+        j = min(max(k - 1, 5), d.force.size - 6)
+        return abs(d.force[j + 5] - d.force[j - 5])
+
+    assert np.median([quiet(k) for k in starts[1:]]) <= np.median([quiet(k) for k in nominal])
+    assert ident.window_starts(d, 0.5) is starts          # cached per window
+    assert ident.window_starts(d, 0.0) == [0]
+
+
 # ------------------------------------------------------------------------------------ refusals
 def _flat_recording(duration=20.0, u=5.25, force=60.0):
     t = np.arange(int(duration * 1000)) * 1e-3

@@ -8,23 +8,21 @@ overlapping its end, a validation bag of the same run (later excitation levels).
 ``identify_plant`` fits the training bag and checks the validation bag: the fitted model must
 predict its force within 0.5 N RMS and within a third of the default model's error.
 
-The bags carry ``valve_applied`` (the recorder's default topics), and the fit's input comes from
-it: the valve side's own timing. Measured with it (2026-12-15 10:55, load average about 4, the
-training bag recorded while plant_sim was starved: 415 samples/s, 55 % of its samples outside
-stalls): validation 0.195 N fitted against 13.5 N for the default model; the true hidden model
-replayed the validation bag at 0.198 N from ``valve_applied`` and at 0.315 N from the
-``valve_command`` stamps (best of the command timings tried).
+The bags carry ``valve_applied`` (the recorder's default topics), and the fit replays it exactly:
+each period is one of plant_sim's own ticks, as irregular as they ran, holding the voltage that
+tick integrated with, and the model is compared with the force read at the tick's end
+(``fit.replay`` ``exact``). Measured (2026-12-15 14:30, machine otherwise idle): validation
+0.122 N fitted against 13.6 N for the default model; the true hidden model replayed the same
+bag at 0.120 N (0.149 N on the best control-period grid), the sensor noise being 0.1 N RMS.
 
-Before ``valve_applied`` (2026-12-15, this 2-core machine shared with other work, hidden draw
-of seed 5):
-three passing runs of 65-123 s wall (about 35 s recording, the rest the fit); the one whose
-figures were printed: validation RMS 0.25 N fitted against 13.2 N for the default model, 94-96 %
-of the samples used (the rest inside stalls of the recorded loop). An earlier trial (20 s + 14 s
-bags, single-start fit): 0.50-0.76 N against 6.1 N, where the true hidden model itself replayed
-the validation bag at 0.36-0.57 N depending on the command timing: the loop's scheduling jitter
-sets that floor, so on a loaded machine the issue's 0.5 N bound is close to it; the one-third
-bound has a wide margin. A first version without the wait for the force stream recorded a
-training bag without force samples once (the loop had not come up in 16 s).
+History, for the bound. Before the exact replay (the command put on a grid of the control
+period) the true model itself replayed live validation bags at 0.20-0.57 N, and a fresh clone
+gave the fit 0.555 N: the grid's rounding of the ticks' jitter, plant_sim's samples held on its
+sensor clock (up to a period old at the tick) and window restarts in mid-transient set that
+floor; the test then allowed 1.5x the true model's own error. Before ``valve_applied`` the
+fit's input was the controller's stamps, 0.25-0.84 N. A first version without the wait for the
+force stream recorded a training bag without force samples once (the loop had not come up in
+16 s).
 """
 from __future__ import annotations
 
@@ -101,24 +99,21 @@ def test_identify_plant_on_bags_recorded_through_the_nodes(tmp_path, domain_id, 
             f'{r["train"]}; validation {r["validation"]}')
     print(info)
     v = r['validation']
-    # The fit replays valve_applied (plant_sim's record of what it integrated and from when),
-    # which removes the transport jitter between the controller's stamps and plant_sim's ticks;
-    # what is left (the replay grid, plant_sim's own irregular ticks) still sets a floor.
+    # The fit replays valve_applied (plant_sim's record of what it integrated and from when)
+    # over plant_sim's own ticks: neither the transport jitter of the controller's stamps nor
+    # a grid's rounding of the ticks enters the replay.
     from flap_force_control import identify as ident
     assert r['fit']['command_source'] == 'valve_applied', r['fit']
+    assert r['fit']['replay'] == 'exact', r['fit']
     win = r['fit']['window_s']
     dv = ident.prepare(ident.load_bag(str(val)), lead=r['fit']['lead_periods'])
     floor = ident.rms_error(hp, dv, win)
-    # the same bag replayed from the controller's stamps instead (the best command timing)
-    rc = ident.load_bag(str(val), use_applied=False)
-    floor_cmd = min(ident.rms_error(hp, ident.prepare(rc, lead=lead), win)
-                    for lead in ident.LEADS)
+    # the same bag on the best control-period grid instead, for the record
+    floor_grid = min(ident.rms_error(hp, ident.prepare(dv.rec, lead=lead, exact=False), win)
+                     for lead in ident.APPLIED_LEADS)
     print(f'validation: fitted {v["rms_error"]:.3f} N, true hidden model {floor:.3f} N '
-          f'(from valve_command stamps: {floor_cmd:.3f} N)')
-    # The issue's 0.5 N, or within 1.5x of the true model's own replay of the same bag: a fresh
-    # clone gave the fit 0.555 N where the true model replayed at 0.568 N from valve_applied
-    # (0.484 N from the command stamps), so 0.5 N is not always reachable live on this machine.
-    assert v['rms_error'] < max(0.5, 1.5 * floor), (floor, floor_cmd, info)
+          f'(on a grid: {floor_grid:.3f} N)')
+    assert v['rms_error'] < 0.5, (floor, floor_grid, info)   # the issue's bound
     assert v['rms_error'] < v['nominal_rms_error'] / 3.0, info
     # the supply and the dead band's upper edge are recovered (bag with chamber_pressure)
     np.testing.assert_allclose(r['parameters']['p_supply']['value'], hp.p_supply, rtol=0.05,

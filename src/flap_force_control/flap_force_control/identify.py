@@ -12,24 +12,31 @@ Method (output error, one replay per evaluation):
    where the bag holds ``valve_applied`` (what plant_sim and the daq_bridge applied to the
    valve, stamped when it began to act) that is the input instead of ``valve_command``: it
    carries the valve side's true timing, without the transport and scheduling jitter between the
-   controller's stamp and the moment the valve side took the command;
-   :func:`prepare` puts the command on a uniform grid of the control period (zero-order hold,
-   as the valve side applies it; a ``safe_state`` command or a gap longer than the valve
-   watchdog's ``command_timeout`` is the valve's safe state ``u_min``).
+   controller's stamp and the moment the valve side took the command. With it,
+   :func:`prepare` replays exactly: each period is one interval of the valve side
+   (plant_sim's tick, the bridge's exchange), as irregular as it ran, holding the voltage
+   applied at its start, and the model is compared with the force read at its end. Without
+   it, the command goes on a uniform grid of the control period (zero-order hold at a timing
+   ``lead`` chosen from the data). A ``safe_state`` command or a gap longer than the valve
+   watchdog's ``command_timeout`` is the valve's safe state ``u_min``.
 2. :func:`simulate` replays that command through
-   :meth:`flap_force_sim.plant.PneumaticPlant.run_profile` (numba backend, one compiled call
-   per window, ``dt_sim`` 0.5 ms) in windows of :data:`WINDOW` s, each started from the
-   recorded state (static equilibrium at the measured force; the measured chamber pressure,
-   slide position and speed where the bag has them; the spool at its first-order lag behind
-   the commands held before; the LuGre bristles carrying the friction that balances piston
-   and contact force). A free run over the whole bag drifts: an open-loop replay of a
-   closed-loop record accumulates the loop's timing jitter (the true plant replays a live bag
-   at about 1 N in a free run, 0.4-0.6 N in 0.5 s windows, on this machine). Samples inside
+   :meth:`flap_force_sim.plant.PneumaticPlant.run_intervals` (exact) or ``run_profile``
+   (grid) (numba backend, one compiled call per window, ``dt_sim`` 0.5 ms) in windows of
+   :data:`WINDOW` s, each started from the recorded state (static equilibrium at the measured
+   force; the measured chamber pressure, slide position and speed where the bag has them; the
+   spool at its first-order lag behind the commands held before; the LuGre bristles carrying
+   the friction that closes the slide's force balance, inertia and viscous part included),
+   where the force is quietest near each multiple of the window (:func:`window_starts`: a
+   restart mid-transient misjudges the friction state, and the error holds until the next
+   window). A free run over the whole bag drifts, windows bound what an error in the
+   recorded state or timing can accumulate (on the grid, before the exact replay, the true
+   plant replayed live bags at about 1 N in a free run, 0.2-0.6 N in 0.5 s windows; exactly,
+   0.12 N, the sensor noise being 0.1 N). Samples inside
    a gap of the force or command stream longer than :data:`GAP` periods (the loop or the
    valve side stalled: the recorded clock no longer tells what the plant integrated) and
-   :data:`GAP_SETTLE` s after it are left out, and a window starts after each gap. The
-   command's timing against the force samples (``lead``, :func:`prepare`) is chosen from the
-   data (:func:`best_lead`).
+   :data:`GAP_SETTLE` s after it are left out, and a window starts after each gap. On the
+   grid the command's timing against the force samples (``lead``, :func:`prepare`) is chosen
+   from the data (:func:`best_lead`).
 3. :func:`identify` fits, with :func:`scipy.optimize.least_squares` (trust region reflective,
    bounds from physics, forward-difference Jacobian), the parameters of :data:`FIT_PARAMS` the
    bag can tell: positive ones in log coordinates (``theta = ln p``), the others scaled by a
@@ -75,8 +82,8 @@ from flap_force_sim.plant import PneumaticPlant, valve_area_command
 
 __all__ = ['IdentificationError', 'Recording', 'Prepared', 'FitParam', 'FIT_PARAMS',
            'FitResult', 'load_bag', 'prepare', 'check_recording', 'simulate', 'rms_error',
-           'identify', 'verdict', 'best_lead', 'APPLIED_LEADS', 'record_closed_loop', 'write_bag',
-           'unit_of', 'MIN_DURATION', 'RECORD_HINT']
+           'identify', 'verdict', 'best_lead', 'window_starts', 'APPLIED_LEADS',
+           'record_closed_loop', 'write_bag', 'unit_of', 'MIN_DURATION', 'RECORD_HINT']
 
 #: Shortest usable recording [s].
 MIN_DURATION = 8.0
@@ -170,9 +177,10 @@ class Recording:
         return self.position is not None and self.position.size > 1
 
 
-def _stamp(msg) -> float:
+def _stamp(msg) -> int:
+    """Header stamp in integer nanoseconds (a float of epoch seconds keeps only ~0.2 us)."""
     st = msg.header.stamp
-    return int(st.sec) + int(st.nanosec) * 1e-9
+    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
 def load_bag(path, namespace: str = '', use_applied: bool = True) -> Recording:
@@ -244,20 +252,26 @@ def load_bag(path, namespace: str = '', use_applied: bool = True) -> Recording:
             raise IdentificationError(f'{path}: topic {names[k]} has {len(data[k])} message(s); '
                                       f'{RECORD_HINT}')
 
+    t0 = min(x[0] for x in data['force'])
+
     def arr(k):
-        a = np.array(sorted(data[k]), dtype=float)
-        return a if a.size else None
+        # times in seconds from the first force sample, taken from the integer stamps
+        rows = sorted(data[k])
+        if not rows:
+            return None
+        a = np.array([r[1:] for r in rows], dtype=float).reshape(len(rows), -1)
+        t = np.array([r[0] - t0 for r in rows], dtype=np.int64) * 1e-9
+        return np.column_stack([t, a])
 
     source = ('valve_applied' if use_applied and len(data['valve_applied']) >= 2
               else 'valve_command')
     f, c, p, s = arr('force'), arr(source), arr('chamber_pressure'), arr('cylinder_state')
-    t0 = f[0, 0]
-    rec = Recording(str(path), f[:, 0] - t0, f[:, 1], c[:, 0] - t0, c[:, 1], c[:, 2] > 0.5,
+    rec = Recording(str(path), f[:, 0], f[:, 1], c[:, 0], c[:, 1], c[:, 2] > 0.5,
                     command_source=source)
     if p is not None and len(p) > 1:
-        rec.pressure_t, rec.pressure = p[:, 0] - t0, p[:, 1]
+        rec.pressure_t, rec.pressure = p[:, 0], p[:, 1]
     if s is not None and len(s) > 1:
-        rec.position_t, rec.position, rec.velocity = s[:, 0] - t0, s[:, 1], s[:, 2]
+        rec.position_t, rec.position, rec.velocity = s[:, 0], s[:, 1], s[:, 2]
     return rec
 
 
@@ -300,6 +314,11 @@ class Prepared:
         (longer than :data:`GAP` control periods: the valve side or the loop stalled, the
         recorded clock no longer tells what the plant integrated) nor :data:`GAP_SETTLE` s
         after one.
+    h : ndarray or None
+        Exact replay (:func:`prepare` with ``exact``): the length of each period [s], the
+        valve side's own intervals from its ``valve_applied`` stamps, with one model sample
+        at each period's end (``ts = cumsum(h)``, ``force`` the sample stamped there). None:
+        the uniform grid of ``dt``.
     """
 
     rec: Recording
@@ -320,10 +339,23 @@ class Prepared:
     velocity: Optional[np.ndarray] = None
     breaks: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     valid: Optional[np.ndarray] = None
+    h: Optional[np.ndarray] = None
+    starts_cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         if self.valid is None:
             self.valid = np.ones(self.ts.size, dtype=bool)
+
+    @property
+    def exact(self) -> bool:
+        """True when the periods are the valve side's own intervals (``h``), not a grid."""
+        return self.h is not None
+
+    def period_start(self, k: int) -> float:
+        """Start of period ``k`` from the grid start [s]."""
+        if self.h is None:
+            return k * self.dt
+        return float(self.ts[k - 1]) if k > 0 else 0.0
 
     @property
     def duration(self) -> float:
@@ -333,8 +365,18 @@ class Prepared:
 
 def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = None,
             end: float | None = None, command_timeout: float = 0.1,
-            u_safe: float = 0.0, lead: float = 0.5) -> Prepared:
+            u_safe: float = 0.0, lead: float = 0.5, exact: bool | None = None) -> Prepared:
     """Put a recording on the replay grid.
+
+    Two ways. The uniform grid (``exact`` false): periods of the median command interval, the
+    command held by a zero-order hold at ``lead``, the force interpolated to the model's
+    sensor instants. The exact replay (``exact``, the default where the input is
+    ``valve_applied``): the valve side read the force and then held one voltage until its
+    next tick or exchange, and both stamps say when; so the periods are the intervals
+    between those stamps (the union of the force and ``valve_applied`` stamps, as irregular
+    as the valve side ran), each holding the voltage applied at its start, and the model is
+    compared with the force sample stamped at each period's end. No grid rounds the valve
+    side's jitter into the replay; ``lead`` and ``sensor_rate`` are not used.
 
     Parameters
     ----------
@@ -352,6 +394,8 @@ def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = N
         ``g`` holds the latest command stamped before ``g + lead dt`` (0.5: the command
         nearest the period's middle; about 1 for a valve side that applies a command at its
         next tick; :func:`identify` picks it from the data).
+    exact : bool, optional
+        The exact replay; default: where ``rec.command_source`` is ``valve_applied``.
 
     Returns
     -------
@@ -366,6 +410,12 @@ def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = N
     dt = round(float(np.median(np.diff(ct))), 7)   # 1 ms, not 0.99999999999989 ms
     if not (dt > 0 and math.isfinite(dt)):
         raise IdentificationError(f'{rec.path}: valve_command stamps do not advance')
+    if exact is None:
+        exact = rec.command_source == 'valve_applied'
+    opts = dict(sensor_rate=sensor_rate, start=start, end=end, command_timeout=command_timeout,
+                u_safe=u_safe, exact=bool(exact))
+    if exact:
+        return _prepare_exact(rec, dt, ct, cu, opts)
     a = max(ct[0], rec.force_t[0]) if start is None else max(start, ct[0], rec.force_t[0])
     b = min(ct[-1] + dt, rec.force_t[-1]) if end is None else min(end, ct[-1] + dt,
                                                                    rec.force_t[-1])
@@ -410,9 +460,69 @@ def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = N
             if 0 < k < K:
                 breaks.append(k)
     return Prepared(rec, a, dt, u, ts, force, pressure, position, contact, f0, p0, x0, v0,
-                    lead, dict(sensor_rate=sensor_rate, start=start, end=end,
-                               command_timeout=command_timeout, u_safe=u_safe), velocity,
-                    np.array(sorted(set(breaks)), dtype=int), valid)
+                    lead, opts, velocity, np.array(sorted(set(breaks)), dtype=int), valid)
+
+
+def _prepare_exact(rec: Recording, dt: float, ct: np.ndarray, cu: np.ndarray,
+                   opts: dict) -> Prepared:
+    """Cut the recording at the valve side's own stamps (the exact replay of :func:`prepare`)."""
+    start, end = opts['start'], opts['end']
+    command_timeout, u_safe = opts['command_timeout'], opts['u_safe']
+    ft = rec.force_t
+    a = max(ct[0], ft[0]) if start is None else max(start, ct[0], ft[0])
+    b = min(ct[-1] + dt, ft[-1]) if end is None else min(end, ct[-1] + dt, ft[-1])
+    # period boundaries: every force and applied stamp in [a, b] (the two coincide where
+    # nothing was dropped: the valve side stamps what it applied with the sample it read)
+    tol = 1e-6
+    B = np.concatenate([ft, ct])
+    B = np.sort(B[(B >= a - tol) & (B <= b + tol)])
+    if B.size:
+        B = B[np.concatenate([[True], np.diff(B) > tol])]
+    if B.size < 2 or B[-1] - B[0] < MIN_DURATION:
+        span = float(B[-1] - B[0]) if B.size >= 2 else 0.0
+        raise IdentificationError(
+            f'{rec.path}: too short: {max(span, 0.0):.1f} s of force and valve_command '
+            f'together, at least {MIN_DURATION:g} s needed; {RECORD_HINT}')
+    a = float(B[0])
+    h = np.diff(B)
+    K = h.size
+    idx = np.searchsorted(ct, B[:-1] + tol, side='right') - 1
+    u = cu[np.maximum(idx, 0)]
+    age = B[:-1] - ct[np.maximum(idx, 0)]
+    u = np.where((idx < 0) | (age > command_timeout), u_safe, u)
+    ts = B[1:] - a
+    # the force sample stamped at each period's end (boundaries without one: dropped by the
+    # recorder, interpolated for the window starts and left out of the residuals)
+    j = np.clip(np.searchsorted(ft, B[1:] - tol), 0, ft.size - 1)
+    have = np.abs(ft[j] - B[1:]) <= tol
+    force = np.where(have, rec.force[j], np.interp(B[1:], ft, rec.force))
+    n0 = int(np.searchsorted(ft, a - tol))
+    f0 = float(rec.force[min(n0, ft.size - 1)])
+    pressure = position = contact = velocity = None
+    p0 = x0 = v0 = math.nan
+    if rec.has_pressure:
+        pressure = np.interp(B[1:], rec.pressure_t, rec.pressure)
+        p0 = float(np.interp(a, rec.pressure_t, rec.pressure))
+    if rec.has_position:
+        position = np.interp(B[1:], rec.position_t, rec.position)
+        x0 = float(np.interp(a, rec.position_t, rec.position))
+        v0 = float(np.interp(a, rec.position_t, np.nan_to_num(rec.velocity)))
+        velocity = np.interp(B[1:], rec.position_t, np.nan_to_num(rec.velocity))
+        contact = force > CONTACT_FORCE
+    valid = have.copy()
+    breaks = []
+    for st in (ft, ct):
+        g = np.diff(st)
+        for i in np.flatnonzero(g > GAP * dt):
+            g0, g1 = st[i] - a, st[i + 1] - a
+            if g1 <= 0 or g0 >= ts[-1]:
+                continue
+            valid &= ~((ts > g0) & (ts <= g1 + GAP_SETTLE))
+            k = int(np.searchsorted(ts, g1 - tol)) + 1   # the period that starts at g1
+            if 0 < k < K:
+                breaks.append(k)
+    return Prepared(rec, a, dt, u, ts, force, pressure, position, contact, f0, p0, x0, v0,
+                    0.0, opts, velocity, np.array(sorted(set(breaks)), dtype=int), valid, h)
 
 
 def check_recording(d: Prepared) -> None:
@@ -577,27 +687,106 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
         plant.reset(gap=gap, t0=t0)
     X = plant.state
     if done or j >= 0:  # mid-run: the spool lags the commands held before (first order)
-        k = min(max(int(round(t0 / d.dt)), 0), d.u.size - 1)
+        if d.h is None:
+            k = min(max(int(round(t0 / d.dt)), 0), d.u.size - 1)
+        else:
+            k = min(int(np.searchsorted(d.ts, t0 - 1e-9)) + (1 if j >= 0 else 0),
+                    d.u.size - 1)
         n = min(k, int(10.0 * params.valve_tau / d.dt) + 1)
         S = np.asarray(valve_area_command(d.u[k - n:k + 1], params), dtype=float)
-        a = math.exp(-d.dt / params.valve_tau)
+        h = np.full(n, d.dt) if d.h is None else d.h[k - n:k]
         Sv = float(S[0])
-        for x in S[1:-1]:
+        for x, hx in zip(S[1:-1], h[1:], strict=False):
+            a = math.exp(-float(hx) / params.valve_tau)
             Sv = a * Sv + (1.0 - a) * float(x)
         X[0, 0] = Sv
     if math.isfinite(P0):
         X[0, 1] = min(max(P0, params.p_atm), params.p_supply)
         if done and params.bristle_stiffness > 0:
-            # friction that balances piston and contact force, as a bristle deflection
-            Ff = params.piston_area * (X[0, 1] - params.p_atm) - F0 + params.mass * (
-                params.gravity * math.cos(params.tilt_angle))
-            Ff = min(max(Ff, -params.friction_static), params.friction_static)
-            X[0, 4] = Ff / params.bristle_stiffness
+            # the friction that closes the force balance of the slide (piston, contact,
+            # gravity, return spring, inertia), less its viscous part, as a bristle deflection
+            x = min(max(x0, 0.0), params.stroke) if math.isfinite(x0) else X[0, 2]
+            acc = _acceleration(d, j)
+            Ff = (params.piston_area * (X[0, 1] - params.p_atm) - F0
+                  + params.mass * (params.gravity * math.cos(params.tilt_angle) - acc)
+                  - (params.return_spring_preload + params.return_spring_rate * x))
+            v = v0 if math.isfinite(v0) else 0.0
+            s0, s1 = params.bristle_stiffness, params.bristle_damping
+            g = params.friction_coulomb + (params.friction_static - params.friction_coulomb) * (
+                math.exp(-(v / params.stribeck_velocity) ** 2))
+            e = math.exp(-(v / params.stribeck_velocity) ** 2)
+            # s0 z + s1 e dz/dt = Ff - s2 v, with dz/dt = v - s0 |v| z / g (LuGre)
+            den = 1.0 - s1 * e * abs(v) / g
+            z = (Ff - params.viscous * v - s1 * e * v) / (s0 * den) if den > 0.1 else (
+                math.copysign(g, v) / s0)
+            z = min(max(z, -g / s0), g / s0)   # the bristles hold at most g(v)
+            X[0, 4] = z
     if math.isfinite(x0) and done:
         X[0, 2] = min(max(x0, 0.0), params.stroke)
     if math.isfinite(v0):
         X[0, 3] = v0
     plant.state = X
+
+
+def _acceleration(d: Prepared, j: int) -> float:
+    """Slide acceleration at model sample ``j`` (-1: the start) from the recorded velocity.
+
+    A central difference over about 2 ms [m/s^2]; 0 without ``cylinder_state``.
+    """
+    if d.velocity is None or d.ts.size < 3:
+        return 0.0
+    i = max(j, 0)
+    w = max(1, int(round(0.002 / max(d.dt, 1e-6))))
+    lo, hi = max(i - w, 0), min(i + w, d.ts.size - 1)
+    if hi <= lo or d.ts[hi] <= d.ts[lo]:
+        return 0.0
+    return float((d.velocity[hi] - d.velocity[lo]) / (d.ts[hi] - d.ts[lo]))
+
+
+#: A window starts where the force is quietest within this fraction of the window around each
+#: multiple of it [-] (:func:`window_starts`).
+START_SEARCH = 0.2
+#: Half-span of the force difference that measures how quiet a sample is [s].
+QUIET_SPAN = 0.005
+
+
+def window_starts(d: Prepared, window: float) -> List[int]:
+    """Periods where the replay windows of :func:`simulate` begin.
+
+    One window per ``window`` seconds (0: one free run), each restarted from the recorded
+    state. The state is known best where the slide is at rest, least during a transient
+    (the friction's bristle state, the acceleration): so each start is the period, within
+    :data:`START_SEARCH` windows of the nominal multiple, where the measured force changes
+    least over +-:data:`QUIET_SPAN` s. A window also starts after each timing gap
+    (``d.breaks``); none is shorter than :data:`MIN_WINDOW` periods.
+    """
+    key = round(float(window), 9)
+    if key in d.starts_cache:
+        return d.starts_cache[key]
+    K = d.u.size
+    ks = {0}
+    if window > 0:
+        begin = np.arange(K) * d.dt if d.h is None else np.concatenate([[0.0], d.ts[:-1]])
+        span = max(1, int(round(QUIET_SPAN / max(d.dt, 1e-6))))
+        f = d.force
+        quiet = np.full(f.size, np.inf)
+        if f.size > 2 * span:
+            quiet[span:-span] = np.abs(f[2 * span:] - f[:-2 * span])
+        for tn in np.arange(window, begin[-1], window):
+            lo, hi = np.searchsorted(begin, [tn - START_SEARCH * window,
+                                              tn + START_SEARCH * window])
+            if hi <= lo:
+                continue
+            cand = np.arange(lo, hi)
+            # period k begins at the sample that ends period k - 1
+            j = np.clip(np.searchsorted(d.ts, begin[cand] - 1e-9), 0, f.size - 1)
+            ks.add(int(cand[int(np.argmin(quiet[j]))]))
+    starts: List[int] = []
+    for k in sorted(ks | set(int(b) for b in d.breaks if 0 < b < K)):
+        if not starts or (k - starts[-1] >= MIN_WINDOW and K - k >= MIN_WINDOW):
+            starts.append(k)   # no window shorter than MIN_WINDOW periods
+    d.starts_cache[key] = starts
+    return starts
 
 
 def simulate(params: PlantParams, d: Prepared, window: float = 0.0):
@@ -627,18 +816,17 @@ def simulate(params: PlantParams, d: Prepared, window: float = 0.0):
     p = _model(params)
     plant = PneumaticPlant(p, seed=0, dt_sim=DT_SIM, backend='numba')
     K = d.u.size
-    step = K if window <= 0 else max(1, int(round(window / d.dt)))
-    starts = []
-    for k in sorted(set(range(0, K, step)) | set(int(b) for b in d.breaks if 0 < b < K)):
-        if not starts or (k - starts[-1] >= MIN_WINDOW and K - k >= MIN_WINDOW):
-            starts.append(k)   # no window shorter than MIN_WINDOW periods
+    starts = window_starts(d, window)
     Fs, Ps = [], []
     for i, k0 in enumerate(starts):
         k1 = starts[i + 1] if i + 1 < len(starts) else K
-        t0 = k0 * d.dt
+        t0 = d.period_start(k0)
         j = -1 if k0 == 0 else min(int(np.searchsorted(d.ts, t0 - 1e-9)), d.ts.size - 1)
         _state_at(plant, params, d, j, t0)
-        out = plant.run_profile(d.u[k0:k1], d.dt)
+        if d.h is None:
+            out = plant.run_profile(d.u[k0:k1], d.dt)
+        else:
+            out = plant.run_intervals(d.u[k0:k1], d.h[k0:k1])
         Fs.append(out.force[:, 0])
         Ps.append(out.pressure[:, 0])
     m = d.ts.size
@@ -1022,6 +1210,8 @@ def identify(train: Prepared, start: PlantParams | None = None,
     sol = solve(th0)
     if leads and train.rec.command_source == 'valve_applied':
         leads = [x for x in leads if x in APPLIED_LEADS]
+    if train.exact:
+        leads = None   # the valve side's own stamps: no hold timing left to choose
     if leads:
         again = best_lead(train, params_at(sol.x), win[0], leads)
         if again.lead != train.lead:
@@ -1103,7 +1293,7 @@ def identify(train: Prepared, start: PlantParams | None = None,
 
 # ------------------------------------------------------------------------------ dry runs
 def record_closed_loop(params: PlantParams, profile, duration: float, seed: int = 0,
-                       controller: str = 'pid') -> Recording:
+                       controller: str = 'pid', tick_jitter: float = 0.0) -> Recording:
     """Record a simulated cell: ``controller`` on ``params`` tracking ``profile`` at 1 kHz.
 
     The commissioning loop without a cell (tests, benchmarks, trying the procedure): force,
@@ -1122,6 +1312,12 @@ def record_closed_loop(params: PlantParams, profile, duration: float, seed: int 
         Sensor-noise seed.
     controller : str
         Control law (:func:`flap_force_control.controllers.make_controller`), default gains.
+    tick_jitter : float
+        0: a regular 1 kHz loop, the sensors sampled on their clock. > 0: the valve side's
+        ticks jitter as plant_sim's do on a busy machine: each lasts ``1 ms + tick_jitter N(0,
+        1)`` (at least 0.1 ms) [s], the sensors are read at each tick (``plant.sample``) and the
+        command then computed is held until the next; the stamps are the ticks' (what
+        ``valve_applied`` records).
 
     Returns
     -------
@@ -1136,17 +1332,23 @@ def record_closed_loop(params: PlantParams, profile, duration: float, seed: int 
     ctrl = make_controller(controller, None, nominal_model())
     filt = make_rate_filter(None)
     K = int(round(duration / dt))
-    t = np.arange(K) * dt
+    if tick_jitter > 0:
+        h = np.maximum(dt + tick_jitter * np.random.default_rng(seed + 1).standard_normal(K),
+                       1e-4)
+        t = np.concatenate([[0.0], np.cumsum(h)[:-1]])
+    else:
+        h, t = np.full(K, dt), np.arange(K) * dt
     r, dr, ddr = profile.evaluate(t)
     rows = np.empty((K, 5))
     u = np.empty(K)
     for k in range(K):
-        m = plant.measure()
+        m = plant.measure() if tick_jitter <= 0 or k == 0 else plant.sample()
         y = float(m.force[0])
-        rows[k] = (m.time, y, m.pressure[0], m.position[0], m.velocity[0])
+        rows[k] = (m.time if tick_jitter <= 0 else t[k], y, m.pressure[0], m.position[0],
+                   m.velocity[0])
         out = ctrl.update(y, filt.update(y, dt), float(r[k]), float(dr[k]), float(ddr[k]), dt)
         u[k] = float(out.command)
-        plant.step(u[k], dt)
+        plant.step(u[k], float(h[k]))
     ts = rows[:, 0]
     return Recording('simulated', ts, rows[:, 1], t, u, np.zeros(K, bool), ts.copy(),
                      rows[:, 2], ts.copy(), rows[:, 3], rows[:, 4])

@@ -234,8 +234,11 @@ def make_report(report: dict, images: Dict[str, bytes]) -> str:
     fit = report['fit']
     parts.append(f'<p>{fit["replays"]} model replays in {fit["wall_time_s"]:.1f} s; residual '
                  f'correlation time {fit["kappa"]:.3g} samples (the uncertainties include it); '
-                 f'input {esc(fit.get("command_source", "valve_command"))}, its timing '
-                 f'{fit["lead_periods"]:g} control periods; optimiser: '
+                 f'input {esc(fit.get("command_source", "valve_command"))}, '
+                 + ("replayed over the valve side's own intervals"
+                    if fit.get('replay') == 'exact' else
+                    f'on a grid, its timing {fit["lead_periods"]:g} control periods')
+                 + '; optimiser: '
                  f'{esc(fit["message"])}</p>')
     parts += html_images(images)
     parts.append('</body></html>')
@@ -361,7 +364,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         'fit': {'replays': res.nfev, 'wall_time_s': res.wall_time, 'message': res.message,
                 'kappa': res.kappa, 'lead_periods': lead, 'window_s': window,
                 'control_period_s': res.train.dt,
-                'command_source': res.train.rec.command_source},
+                'command_source': res.train.rec.command_source,
+                'replay': 'exact' if res.train.exact else 'grid'},
     }
     try:
         Path(args.out).write_text(plant_yaml(res, args.train), encoding='utf-8')
