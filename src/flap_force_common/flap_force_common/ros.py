@@ -11,6 +11,7 @@ configuration base) are :mod:`flap_force_common.params` and :mod:`flap_force_com
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -272,6 +273,11 @@ def main_with_executor(prog: str, node_factory, args=None, default: str = 'event
     return run(node_factory, args=argv, executor_factory=executor_factory(kind), **run_options)
 
 
+#: Seconds after ``stop_timeout`` at which a console script still alive is ended by SIGALRM's
+#: default action (:class:`_StopRequest`).
+HARD_STOP_MARGIN = 5.0
+
+
 class _StopRequest:
     """Signal handler that only records the stop request (SIGINT, SIGTERM, any number).
 
@@ -283,12 +289,22 @@ class _StopRequest:
     by
     the watchdog thread (message on stderr, status 1); with ``force_after`` set, a further signal at
     least that long after the first ends it at once in the same way.
+
+    The watchdog is a Python thread: it cannot run while another thread holds the GIL inside C
+    (a Fast DDS publish blocked on a shared-memory lock, RELIABILITY.md "The SIGKILL stall"), nor
+    once the interpreter finalises after the stop. With ``hard`` (console scripts, whose process
+    ends with the stop) the first signal also arms ``alarm(stop_timeout + HARD_STOP_MARGIN)``:
+    the kernel then ends a process still alive by SIGALRM's default action (status -14, 142
+    from a shell) with no Python code needed. Never armed in-process (``hard`` false), where it
+    would end the host.
     """
 
-    def __init__(self, prog: str, stop_timeout: float | None, force_after: float | None):
+    def __init__(self, prog: str, stop_timeout: float | None, force_after: float | None,
+                 hard: bool = False):
         self.prog = prog
         self.stop_timeout = stop_timeout
         self.force_after = force_after
+        self.hard = hard and stop_timeout is not None and hasattr(signal, 'alarm')
         self.event = threading.Event()
         self.done = threading.Event()
         self.first = None
@@ -303,6 +319,8 @@ class _StopRequest:
         now = time.monotonic()
         if self.first is None:
             self.first = now
+            if self.hard:
+                signal.alarm(max(1, int(math.ceil(self.stop_timeout + HARD_STOP_MARGIN))))
             self.event.set()
             return
         if (self.force_after is not None and not self.done.is_set()
@@ -347,11 +365,13 @@ def run(node_factory: Callable[..., Any], args=None, executor_factory=None, *,
     0; a signal never raises (see :class:`_StopRequest`). Bounded escalation: a stop not done
     ``stop_timeout`` seconds after the first signal (None: no deadline) ends the process with a
     message on stderr and status 1; with ``force_after`` (seconds, None: never) a further signal
-    that late does so at once. ``second_signal_interrupts=True`` is the former option: it now means
-    ``force_after=2.0``. The handlers are installed before ``rclpy.init`` (a signal during start-up
-    stops cleanly too); with ``restore_signals`` False (console scripts) SIGINT and SIGTERM are
-    ignored
-    after the stop, so a late one cannot kill the exiting process with its default action (which
+    that late does so at once. With ``restore_signals`` False (console scripts) a process still
+    alive :data:`HARD_STOP_MARGIN` s after that deadline, where no Python code could run (a C
+    call holding the GIL, the interpreter's finalisation), is ended by SIGALRM (status -14).
+    ``second_signal_interrupts=True`` is the former option: it now means ``force_after=2.0``.
+    The handlers are installed before ``rclpy.init`` (a signal during start-up stops cleanly
+    too); with ``restore_signals`` False (console scripts) SIGINT and SIGTERM are ignored after
+    the stop, so a late one cannot kill the exiting process with its default action (which
     Python's finalisation would otherwise reinstate for a Python-level handler).
 
     A node that refuses its start-up parameters (one of ``refused``) is reported in one line,
@@ -362,7 +382,7 @@ def run(node_factory: Callable[..., Any], args=None, executor_factory=None, *,
 
     if second_signal_interrupts and force_after is None:
         force_after = 2.0
-    stop = _StopRequest(prog, stop_timeout, force_after)
+    stop = _StopRequest(prog, stop_timeout, force_after, hard=not restore_signals)
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     executor = None
