@@ -151,6 +151,34 @@ def test_link_against_virtual_module(name):
         srv.stop()
 
 
+@pytest.mark.parametrize('name', ['wago_750_352', 'adam_6024'])
+def test_a_written_output_acts_from_its_write_on(name):
+    """The physics up to a write holds the old output; the new one acts from the write.
+
+    FC 23 writes before it reads: without the refresh at the write, the read's refresh
+    integrated the new voltage back over the time since the last refresh (one exchange, up to
+    2.5 ms through the bridge), so the valve acted before it was told to. A commissioning replay
+    of a bag recorded through the bridge and virtual_io, with the true plant: 0.785 N before,
+    0.563 N after.
+    """
+    prof = daq.load_profile(name)
+    held = []
+    mod = mb.VirtualModule(prof, lambda u: held.append(round(u, 3)) or {
+        'force': 40.0, 'pressure': 3e5, 'position': 0.02})
+    o = prof.output
+    start = prof.output_block(2.0)
+    fc = 23 if prof.transaction == 'fc23' else 16
+    assert mod.set(fc, prof.output_address, start) == 0
+    held.clear()
+    assert mod.set(fc, prof.output_address, prof.output_block(7.0)) == 0
+    assert held == [round(o.decode(o.encode(2.0)), 3)]      # up to the write: the old output
+    mod.get(fc if fc == 23 else prof.read_function, prof.input_address, prof.input_count)
+    assert held[-1] == round(o.decode(o.encode(7.0)), 3)     # from it on: the new one
+    held.clear()
+    assert mod.set(fc, prof.output_address, prof.output_block(7.0)) == 0
+    assert held == []                                        # an unchanged output: no refresh
+
+
 def test_fc23_refused_by_a_module_without_it():
     adam = daq.load_profile('adam_6024')
     mod = mb.VirtualModule(adam, lambda u: {'force': 1.0, 'pressure': 2e5})

@@ -581,6 +581,11 @@ class VirtualModule:
                     self.exceptions += 1
                     return 2
             if not self.wd_expired:
+                if new != self.outputs:
+                    # the physics up to this instant held the old output: a new value acts
+                    # from its write on (FC 23 writes before it reads, and the read must not
+                    # see the new output integrated back over the time since the last refresh)
+                    self.refresh(self.output_volts)
                 self.outputs = new
             return 0
 
