@@ -206,6 +206,30 @@ def test_exact_replay_through_dropped_messages(jittered):
     assert ident.rms_error(hp, d, 0.5) < ident.rms_error(hp, full, 0.5) + 0.05
 
 
+def test_a_coarse_position_does_not_start_windows_in_contact(jittered, monkeypatch):
+    """A DAQ quantises the slide position (12.2 um steps through the bridge's 16-bit input).
+
+    In contact one such step is about 2 N of contact force, so a window started from it (and
+    from its finite-difference speed) starts off; the contact law's position at the measured
+    force starts it instead. Measured: 0.116 N against 0.362 N when the quantised position is
+    used (0.111 N with plant_sim's exact position); a bag through the bridge and virtual_io:
+    0.563 -> 0.479 N.
+    """
+    hp, rec, _ = jittered
+    q = 12.2e-6
+    x = np.round(rec.position / q) * q
+    coarse = dataclasses.replace(rec, position=x, velocity=np.gradient(x, rec.position_t),
+                                 command_source='valve_applied')
+    d = ident.prepare(coarse)
+    np.testing.assert_allclose(d.position_step, q, rtol=1e-6)
+    assert ident.prepare(dataclasses.replace(rec, command_source='valve_applied')
+                         ).position_step < 1e-7    # continuous: nm steps
+    detected = ident.rms_error(hp, d, 0.5)
+    monkeypatch.setattr(ident, 'POSITION_FORCE_STEP', math.inf)   # use it all the same
+    used = ident.rms_error(hp, ident.prepare(coarse), 0.5)
+    assert detected < 0.15 and detected < 0.5 * used, (detected, used)
+
+
 def test_windows_start_where_the_force_is_quiet(cell):
     """Each replay window restarts where the recorded state is best known (the slide at rest)."""
     _, train, _ = cell

@@ -23,8 +23,9 @@ Method (output error, one replay per evaluation):
    :meth:`flap_force_sim.plant.PneumaticPlant.run_intervals` (exact) or ``run_profile``
    (grid) (numba backend, one compiled call per window, ``dt_sim`` 0.5 ms) in windows of
    :data:`WINDOW` s, each started from the recorded state (static equilibrium at the measured
-   force; the measured chamber pressure, slide position and speed where the bag has them; the
-   spool at its first-order lag behind the commands held before; the LuGre bristles carrying
+   force; the measured chamber pressure, slide position and speed where the bag has them, the
+   position only where its resolution resolves the contact force to :data:`POSITION_FORCE_STEP`;
+   the spool at its first-order lag behind the commands held before; the LuGre bristles carrying
    the friction that closes the slide's force balance, inertia and viscous part included),
    where the force is quietest near each multiple of the window (:func:`window_starts`: a
    restart mid-transient misjudges the friction state, and the error holds until the next
@@ -350,6 +351,21 @@ class Prepared:
     def exact(self) -> bool:
         """True when the periods are the valve side's own intervals (``h``), not a grid."""
         return self.h is not None
+
+    @property
+    def position_step(self) -> float:
+        """Resolution of the recorded slide position [m] (0 without one, or a continuous one).
+
+        The 5th percentile of the nonzero steps between samples: a DAQ's quantisation step
+        (12 um through the bridge's 16-bit input), about 0 for plant_sim's floats.
+        """
+        if 'position_step' not in self.starts_cache:
+            x = self.rec.position
+            steps = np.abs(np.diff(x)) if x is not None and x.size > 1 else np.zeros(0)
+            steps = steps[steps > 0]
+            self.starts_cache['position_step'] = (float(np.percentile(steps, 5.0))
+                                                  if steps.size else 0.0)
+        return self.starts_cache['position_step']
 
     def period_start(self, k: int) -> float:
         """Start of period ``k`` from the grid start [s]."""
@@ -680,6 +696,11 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
             done = True
         except ValueError:
             pass
+    coarse = done and math.isfinite(x0) and _position_too_coarse(plant, d, F0)
+    if coarse:
+        # a position quantised coarser than the force tells the contact (and its
+        # finite-difference speed): the contact law's position at the measured force instead
+        x0 = v0 = math.nan
     if not done:
         gap = 0.0
         if math.isfinite(x0):
@@ -706,7 +727,7 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
             # the friction that closes the force balance of the slide (piston, contact,
             # gravity, return spring, inertia), less its viscous part, as a bristle deflection
             x = min(max(x0, 0.0), params.stroke) if math.isfinite(x0) else X[0, 2]
-            acc = _acceleration(d, j)
+            acc = 0.0 if coarse else _acceleration(d, j)
             Ff = (params.piston_area * (X[0, 1] - params.p_atm) - F0
                   + params.mass * (params.gravity * math.cos(params.tilt_angle) - acc)
                   - (params.return_spring_preload + params.return_spring_rate * x))
@@ -726,6 +747,27 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
     if math.isfinite(v0):
         X[0, 3] = v0
     plant.state = X
+
+
+#: A recorded position whose resolution times the contact stiffness exceeds this does not start
+#: a window in contact [N] (:func:`_position_too_coarse`).
+POSITION_FORCE_STEP = 0.5
+
+
+def _position_too_coarse(plant: PneumaticPlant, d: Prepared, F0: float) -> bool:
+    """Tell whether the recorded position is too coarse to start a window in contact at ``F0``.
+
+    True when one step of it moves the contact force more than :data:`POSITION_FORCE_STEP`
+    (the contact law's stiffness ``dF/dd`` at ``F0``).
+    """
+    step = d.position_step
+    if step <= 0.0:
+        return False
+    m = plant.contact_models[0]
+    R = float(plant._c.R_jq[0])
+    lo, hi = max(0.9 * F0, 1e-3), 1.1 * F0 + 0.1
+    dd = float(m.deformation(hi, R)) - float(m.deformation(lo, R))
+    return dd > 0 and step * (hi - lo) / dd > POSITION_FORCE_STEP
 
 
 def _acceleration(d: Prepared, j: int) -> float:
