@@ -320,6 +320,9 @@ class Prepared:
         valve side's own intervals from its ``valve_applied`` stamps, with one model sample
         at each period's end (``ts = cumsum(h)``, ``force`` the sample stamped there). None:
         the uniform grid of ``dt``.
+    memo : dict
+        What is worked out once per recording: :func:`window_starts` per window length and
+        :attr:`position_step`.
     """
 
     rec: Recording
@@ -341,7 +344,7 @@ class Prepared:
     breaks: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     valid: Optional[np.ndarray] = None
     h: Optional[np.ndarray] = None
-    starts_cache: dict = field(default_factory=dict, repr=False, compare=False)
+    memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         if self.valid is None:
@@ -359,13 +362,13 @@ class Prepared:
         The 5th percentile of the nonzero steps between samples: a DAQ's quantisation step
         (12 um through the bridge's 16-bit input), about 0 for plant_sim's floats.
         """
-        if 'position_step' not in self.starts_cache:
+        if 'position_step' not in self.memo:
             x = self.rec.position
             steps = np.abs(np.diff(x)) if x is not None and x.size > 1 else np.zeros(0)
             steps = steps[steps > 0]
-            self.starts_cache['position_step'] = (float(np.percentile(steps, 5.0))
+            self.memo['position_step'] = (float(np.percentile(steps, 5.0))
                                                   if steps.size else 0.0)
-        return self.starts_cache['position_step']
+        return self.memo['position_step']
 
     def period_start(self, k: int) -> float:
         """Start of period ``k`` from the grid start [s]."""
@@ -803,8 +806,8 @@ def window_starts(d: Prepared, window: float) -> List[int]:
     (``d.breaks``); none is shorter than :data:`MIN_WINDOW` periods.
     """
     key = round(float(window), 9)
-    if key in d.starts_cache:
-        return d.starts_cache[key]
+    if key in d.memo:
+        return d.memo[key]
     K = d.u.size
     ks = {0}
     if window > 0:
@@ -827,7 +830,7 @@ def window_starts(d: Prepared, window: float) -> List[int]:
     for k in sorted(ks | set(int(b) for b in d.breaks if 0 < b < K)):
         if not starts or (k - starts[-1] >= MIN_WINDOW and K - k >= MIN_WINDOW):
             starts.append(k)   # no window shorter than MIN_WINDOW periods
-    d.starts_cache[key] = starts
+    d.memo[key] = starts
     return starts
 
 
