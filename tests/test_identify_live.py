@@ -13,7 +13,7 @@ each period is one of plant_sim's own ticks, as irregular as they ran, holding t
 tick integrated with, and the model is compared with the force read at the tick's end
 (``fit.replay`` ``exact``). Measured (2026-12-15 14:30, machine otherwise idle): validation
 0.122 N fitted against 13.6 N for the default model; the true hidden model replayed the same
-bag at 0.120 N (0.149 N on the best control-period grid), the sensor noise being 0.1 N RMS.
+bag at 0.120 N (0.140 N on the best control-period grid), the sensor noise being 0.1 N RMS.
 
 History, for the bound. Before the exact replay (the command put on a grid of the control
 period) the true model itself replayed live validation bags at 0.20-0.57 N, and a fresh clone

@@ -435,9 +435,7 @@ def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = N
                 u_safe=u_safe, exact=bool(exact))
     if exact:
         return _prepare_exact(rec, dt, ct, cu, opts)
-    a = max(ct[0], rec.force_t[0]) if start is None else max(start, ct[0], rec.force_t[0])
-    b = min(ct[-1] + dt, rec.force_t[-1]) if end is None else min(end, ct[-1] + dt,
-                                                                   rec.force_t[-1])
+    a, b = _span(rec, ct, dt, start, end)
     K = int(math.floor((b - a) / dt + 1e-9))
     if K * dt < MIN_DURATION:
         raise IdentificationError(
@@ -454,42 +452,72 @@ def prepare(rec: Recording, sensor_rate: float = 1000.0, start: float | None = N
     force = np.interp(a + ts, rec.force_t, rec.force)
     n0 = max(1, int(np.searchsorted(rec.force_t, a + 0.005)))
     f0 = float(np.median(rec.force[max(0, n0 - 5):n0 + 1]))
+    pressure, position, contact, p0, x0, v0, velocity = _sensors_at(rec, a, ts, force)
+    # timing gaps: periods the recorded clock cannot be replayed through
+    valid, breaks = _gaps(rec, ct, dt, a, ts, K * dt, K, lambda g1: int(math.ceil(g1 / dt)))
+    return Prepared(rec, a, dt, u, ts, force, pressure, position, contact, f0, p0, x0, v0,
+                    lead, opts, velocity, breaks, valid)
+
+
+def _span(rec: Recording, ct: np.ndarray, dt: float, start, end):
+    """Where force and command overlap, within ``[start, end]`` [s of the recording]."""
+    ft = rec.force_t
+    a = max(ct[0], ft[0]) if start is None else max(start, ct[0], ft[0])
+    b = min(ct[-1] + dt, ft[-1]) if end is None else min(end, ct[-1] + dt, ft[-1])
+    return a, b
+
+
+def _sensors_at(rec: Recording, a: float, ts: np.ndarray, force: np.ndarray):
+    """Interpolate the other recorded sensors to ``a + ts`` and read them at ``a``.
+
+    Returns ``(pressure, position, contact, p0, x0, v0, velocity)``: arrays (None where not
+    recorded), the contact mask (force > :data:`CONTACT_FORCE`, with a position) and the values
+    at the start (NaN where not recorded).
+    """
     pressure = position = contact = velocity = None
     p0 = x0 = v0 = math.nan
     if rec.has_pressure:
         pressure = np.interp(a + ts, rec.pressure_t, rec.pressure)
         p0 = float(np.interp(a, rec.pressure_t, rec.pressure))
     if rec.has_position:
+        vel = np.nan_to_num(rec.velocity)
         position = np.interp(a + ts, rec.position_t, rec.position)
         x0 = float(np.interp(a, rec.position_t, rec.position))
-        v0 = float(np.interp(a, rec.position_t, np.nan_to_num(rec.velocity)))
-        velocity = np.interp(a + ts, rec.position_t, np.nan_to_num(rec.velocity))
+        v0 = float(np.interp(a, rec.position_t, vel))
+        velocity = np.interp(a + ts, rec.position_t, vel)
         contact = force > CONTACT_FORCE
-    # timing gaps: periods the recorded clock cannot be replayed through
+    return pressure, position, contact, p0, x0, v0, velocity
+
+
+def _gaps(rec: Recording, ct: np.ndarray, dt: float, a: float, ts: np.ndarray, span: float,
+          K: int, period_of: Callable[[float], int]):
+    """Find the samples and window breaks around the timing gaps of force and command.
+
+    A gap longer than :data:`GAP` periods within the first ``span`` s invalidates the samples in
+    it and :data:`GAP_SETTLE` s after it; a window starts at the period ``period_of(g1)`` (of
+    ``K``) where it ends (``g1`` [s from ``a``]). Returns ``(valid, breaks)``.
+    """
     valid = np.ones(ts.size, dtype=bool)
     breaks = []
     for st in (rec.force_t, ct):
         g = np.diff(st)
         for i in np.flatnonzero(g > GAP * dt):
             g0, g1 = st[i] - a, st[i + 1] - a
-            if g1 <= 0 or g0 >= K * dt:
+            if g1 <= 0 or g0 >= span:
                 continue
             valid &= ~((ts > g0) & (ts <= g1 + GAP_SETTLE))
-            k = int(math.ceil(g1 / dt))
+            k = period_of(g1)
             if 0 < k < K:
                 breaks.append(k)
-    return Prepared(rec, a, dt, u, ts, force, pressure, position, contact, f0, p0, x0, v0,
-                    lead, opts, velocity, np.array(sorted(set(breaks)), dtype=int), valid)
+    return valid, np.array(sorted(set(breaks)), dtype=int)
 
 
 def _prepare_exact(rec: Recording, dt: float, ct: np.ndarray, cu: np.ndarray,
                    opts: dict) -> Prepared:
     """Cut the recording at the valve side's own stamps (the exact replay of :func:`prepare`)."""
-    start, end = opts['start'], opts['end']
     command_timeout, u_safe = opts['command_timeout'], opts['u_safe']
     ft = rec.force_t
-    a = max(ct[0], ft[0]) if start is None else max(start, ct[0], ft[0])
-    b = min(ct[-1] + dt, ft[-1]) if end is None else min(end, ct[-1] + dt, ft[-1])
+    a, b = _span(rec, ct, dt, opts['start'], opts['end'])
     # period boundaries: every force and applied stamp in [a, b] (the two coincide where
     # nothing was dropped: the valve side stamps what it applied with the sample it read)
     tol = 1e-6
@@ -515,33 +543,13 @@ def _prepare_exact(rec: Recording, dt: float, ct: np.ndarray, cu: np.ndarray,
     j = np.clip(np.searchsorted(ft, B[1:] - tol), 0, ft.size - 1)
     have = np.abs(ft[j] - B[1:]) <= tol
     force = np.where(have, rec.force[j], np.interp(B[1:], ft, rec.force))
-    n0 = int(np.searchsorted(ft, a - tol))
-    f0 = float(rec.force[min(n0, ft.size - 1)])
-    pressure = position = contact = velocity = None
-    p0 = x0 = v0 = math.nan
-    if rec.has_pressure:
-        pressure = np.interp(B[1:], rec.pressure_t, rec.pressure)
-        p0 = float(np.interp(a, rec.pressure_t, rec.pressure))
-    if rec.has_position:
-        position = np.interp(B[1:], rec.position_t, rec.position)
-        x0 = float(np.interp(a, rec.position_t, rec.position))
-        v0 = float(np.interp(a, rec.position_t, np.nan_to_num(rec.velocity)))
-        velocity = np.interp(B[1:], rec.position_t, np.nan_to_num(rec.velocity))
-        contact = force > CONTACT_FORCE
-    valid = have.copy()
-    breaks = []
-    for st in (ft, ct):
-        g = np.diff(st)
-        for i in np.flatnonzero(g > GAP * dt):
-            g0, g1 = st[i] - a, st[i + 1] - a
-            if g1 <= 0 or g0 >= ts[-1]:
-                continue
-            valid &= ~((ts > g0) & (ts <= g1 + GAP_SETTLE))
-            k = int(np.searchsorted(ts, g1 - tol)) + 1   # the period that starts at g1
-            if 0 < k < K:
-                breaks.append(k)
+    f0 = float(rec.force[min(int(np.searchsorted(ft, a - tol)), ft.size - 1)])
+    pressure, position, contact, p0, x0, v0, velocity = _sensors_at(rec, a, ts, force)
+    # the period that starts at a gap's end g1
+    valid, breaks = _gaps(rec, ct, dt, a, ts, float(ts[-1]), K,
+                          lambda g1: int(np.searchsorted(ts, g1 - tol)) + 1)
     return Prepared(rec, a, dt, u, ts, force, pressure, position, contact, f0, p0, x0, v0,
-                    0.0, opts, velocity, np.array(sorted(set(breaks)), dtype=int), valid, h)
+                    0.0, opts, velocity, breaks, valid & have, h)
 
 
 def check_recording(d: Prepared) -> None:
@@ -699,7 +707,7 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
             done = True
         except ValueError:
             pass
-    coarse = done and math.isfinite(x0) and _position_too_coarse(plant, d, F0)
+    coarse = done and math.isfinite(x0) and _position_too_coarse(plant, params, d, F0)
     if coarse:
         # a position quantised coarser than the force tells the contact (and its
         # finite-difference speed): the contact law's position at the measured force instead
@@ -713,9 +721,8 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
     if done or j >= 0:  # mid-run: the spool lags the commands held before (first order)
         if d.h is None:
             k = min(max(int(round(t0 / d.dt)), 0), d.u.size - 1)
-        else:
-            k = min(int(np.searchsorted(d.ts, t0 - 1e-9)) + (1 if j >= 0 else 0),
-                    d.u.size - 1)
+        else:   # sample j ends period j, so the window's first period is j + 1
+            k = min(j + 1, d.u.size - 1)
         n = min(k, int(10.0 * params.valve_tau / d.dt) + 1)
         S = np.asarray(valve_area_command(d.u[k - n:k + 1], params), dtype=float)
         h = np.full(n, d.dt) if d.h is None else d.h[k - n:k]
@@ -736,9 +743,8 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
                   - (params.return_spring_preload + params.return_spring_rate * x))
             v = v0 if math.isfinite(v0) else 0.0
             s0, s1 = params.bristle_stiffness, params.bristle_damping
-            g = params.friction_coulomb + (params.friction_static - params.friction_coulomb) * (
-                math.exp(-(v / params.stribeck_velocity) ** 2))
             e = math.exp(-(v / params.stribeck_velocity) ** 2)
+            g = params.friction_coulomb + (params.friction_static - params.friction_coulomb) * e
             # s0 z + s1 e dz/dt = Ff - s2 v, with dz/dt = v - s0 |v| z / g (LuGre)
             den = 1.0 - s1 * e * abs(v) / g
             z = (Ff - params.viscous * v - s1 * e * v) / (s0 * den) if den > 0.1 else (
@@ -757,7 +763,8 @@ def _state_at(plant: PneumaticPlant, params: PlantParams, d: Prepared, j: int,
 POSITION_FORCE_STEP = 0.5
 
 
-def _position_too_coarse(plant: PneumaticPlant, d: Prepared, F0: float) -> bool:
+def _position_too_coarse(plant: PneumaticPlant, params: PlantParams, d: Prepared,
+                         F0: float) -> bool:
     """Tell whether the recorded position is too coarse to start a window in contact at ``F0``.
 
     True when one step of it moves the contact force more than :data:`POSITION_FORCE_STEP`
@@ -767,7 +774,7 @@ def _position_too_coarse(plant: PneumaticPlant, d: Prepared, F0: float) -> bool:
     if step <= 0.0:
         return False
     m = plant.contact_models[0]
-    R = float(plant._c.R_jq[0])
+    R = params.curvature_radius
     lo, hi = max(0.9 * F0, 1e-3), 1.1 * F0 + 0.1
     dd = float(m.deformation(hi, R)) - float(m.deformation(lo, R))
     return dd > 0 and step * (hi - lo) / dd > POSITION_FORCE_STEP

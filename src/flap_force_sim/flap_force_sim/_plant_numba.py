@@ -111,6 +111,23 @@ def rk4_batch(X, C, t, h, nsub, Scmd, ripple, wav, wear):
     return ok
 
 
+@njit(cache=True, inline='always', error_model='numpy')
+def _substeps(X, T, dt_sim, lam_static, sig_over_fc0, a_bound0, stable_step, max_substeps):
+    """RK4 sub-steps for an interval of ``T`` [s] of plant 0, as ``PneumaticPlant._nsub``.
+
+    At most ``dt_sim`` each, more where the friction's stiffness ``lam`` (the static bound or
+    the bristles' at the speed the interval can reach) needs it; -1 when that would take more
+    than ``max_substeps`` (too stiff).
+    """
+    n0 = math.ceil(T / dt_sim * (1.0 - 1e-12))
+    lam = sig_over_fc0 * (abs(X[3, 0]) + a_bound0 * T)
+    if lam_static > lam:
+        lam = lam_static
+    if not lam * T < max_substeps * stable_step:
+        return -1
+    return max(1, n0, math.ceil(T * lam / stable_step))
+
+
 @njit(cache=True, error_model='numpy')
 def run_profile_one(X, C, t, k, fs, dt, Scmd, dt_sim, lam_static, sig_over_fc0, a_bound0,
                     stable_step, max_substeps, ripple, wav, wear, out_t, out_f, out_p):
@@ -140,13 +157,10 @@ def run_profile_one(X, C, t, k, fs, dt, Scmd, dt_sim, lam_static, sig_over_fc0, 
             last = ts <= t_end + tol
             T = (ts - t) if last else (t_end - t)
             if (last and T > 1e-15) or (not last and T > tol):
-                n0 = math.ceil(T / dt_sim * (1.0 - 1e-12))
-                lam = sig_over_fc0 * (abs(X[3, 0]) + a_bound0 * T)
-                if lam_static > lam:
-                    lam = lam_static
-                if not lam * T < max_substeps * stable_step:
+                nsub = _substeps(X, T, dt_sim, lam_static, sig_over_fc0, a_bound0, stable_step,
+                                 max_substeps)
+                if nsub < 0:
                     return t, k, m, 2
-                nsub = max(1, n0, math.ceil(T * lam / stable_step))
                 if not rk4_one(X, C, t, T / nsub, nsub, u, ripple, wav, wear):
                     return t, k, m, 1
             if not last:
@@ -184,13 +198,10 @@ def run_intervals_one(X, C, t, h, Scmd, dt_sim, lam_static, sig_over_fc0, a_boun
     for j in range(Scmd.shape[0]):
         T = h[j]
         if T > 1e-15:
-            n0 = math.ceil(T / dt_sim * (1.0 - 1e-12))
-            lam = sig_over_fc0 * (abs(X[3, 0]) + a_bound0 * T)
-            if lam_static > lam:
-                lam = lam_static
-            if not lam * T < max_substeps * stable_step:
+            nsub = _substeps(X, T, dt_sim, lam_static, sig_over_fc0, a_bound0, stable_step,
+                             max_substeps)
+            if nsub < 0:
                 return t, j, 2
-            nsub = max(1, n0, math.ceil(T * lam / stable_step))
             if not rk4_one(X, C, t, T / nsub, nsub, Scmd[j], ripple, wav, wear):
                 return t, j, 1
             t = t + T

@@ -135,6 +135,15 @@ class Measurement(NamedTuple):
     time: float
 
 
+def _raise_kernel_status(status: int, t: float) -> None:
+    """Raise for a compiled profile kernel's status (1: non-finite, 2: too stiff; 0: fine)."""
+    if status == 1:
+        raise FloatingPointError(f'plant state became non-finite after t = {t!r} s')
+    if status == 2:
+        raise FloatingPointError(f'plant state diverged or too stiff after t = {t!r} s: needs '
+                                 f'more than {MAX_SUBSTEPS} sub-steps in one interval')
+
+
 class ProfileSamples(NamedTuple):
     """Sensor samples of :meth:`PneumaticPlant.run_profile`.
 
@@ -851,20 +860,25 @@ class PneumaticPlant:
             X, self._coeff_matrix(), float(self._t), int(self._k), float(self._fs), dt, Scmd,
             self.dt_sim, float(self._lam_static), self._sig_over_fc0, self._a_bound0,
             STABLE_STEP, MAX_SUBSTEPS, c.has_ripple, c.has_wav, c.has_wear, out_t, out_f, out_p)
-        # noise in the order _sample draws it: force, then pressure when it has noise
-        z = self._rng.standard_normal(m * (2 if self._pnoise else 1)).reshape(m, -1)
-        y = out_f[:m] + c.bias[0] + c.noise[0] * z[:, 0]
-        yp = out_p[:m] + c.pnoise[0] * z[:, 1] if self._pnoise else out_p[:m].copy()
+        y, yp = self._noisy_samples(out_f[:m], out_p[:m])
         self._t, self._k = float(t), int(k)
+        _raise_kernel_status(status, t)
+        return ProfileSamples(out_t[:m].copy(), y[:, None], yp[:, None])
+
+    def _noisy_samples(self, F: np.ndarray, P: np.ndarray):
+        """Sensor samples of one plant from noise-free force and pressure; the last one held.
+
+        Noise in the order :meth:`_sample` draws it: force, then pressure when it has noise.
+        """
+        c = self._c
+        m = F.size
+        z = self._rng.standard_normal(m * (2 if self._pnoise else 1)).reshape(m, -1)
+        y = F + c.bias[0] + c.noise[0] * z[:, 0]
+        yp = P + c.pnoise[0] * z[:, 1] if self._pnoise else P.copy()
         if m:
             self._y = y[-1:].copy()
             self._yp = yp[-1:].copy()
-        if status == 1:
-            raise FloatingPointError(f'plant state became non-finite after t = {t!r} s')
-        if status == 2:
-            raise FloatingPointError(f'plant state diverged or too stiff after t = {t!r} s: needs '
-                                     f'more than {MAX_SUBSTEPS} sub-steps in one interval')
-        return ProfileSamples(out_t[:m].copy(), y[:, None], yp[:, None])
+        return y, yp
 
     def run_intervals(self, u_volts, h) -> "ProfileSamples":
         """Play valve commands held for intervals of their own lengths, sampled at each end.
@@ -914,9 +928,9 @@ class PneumaticPlant:
         K = U.size
         c = self._c
         t_start = float(self._t)
+        F = np.empty(K)
+        P = np.empty(K)
         if self._nb is None:
-            F = np.empty(K)
-            P = np.empty(K)
             for j in range(K):
                 self.step(U[j], H[j])
                 F[j] = self._X[5, 0]
@@ -925,8 +939,6 @@ class PneumaticPlant:
         else:
             q = self._q1
             Scmd = _area_command(np.clip(U, q[0], q[1]), q[2], q[3], q[4], q[5])
-            F = np.empty(K)
-            P = np.empty(K)
             X = self._X
             if not X.flags.c_contiguous:
                 X = self._X = np.ascontiguousarray(X)
@@ -936,18 +948,8 @@ class PneumaticPlant:
                 MAX_SUBSTEPS, c.has_ripple, c.has_wav, c.has_wear, F, P)
             self._t = float(t)
             self._k = math.floor(self._t * self._fs + 1e-9) + 1
-            if status == 1:
-                raise FloatingPointError(f'plant state became non-finite after t = {t!r} s')
-            if status == 2:
-                raise FloatingPointError(f'plant state diverged or too stiff after t = {t!r} s: '
-                                         f'needs more than {MAX_SUBSTEPS} sub-steps in one '
-                                         'interval')
-        z = self._rng.standard_normal(K * (2 if self._pnoise else 1)).reshape(K, -1)
-        y = F + c.bias[0] + c.noise[0] * z[:, 0]
-        yp = P + c.pnoise[0] * z[:, 1] if self._pnoise else P.copy()
-        if K:
-            self._y = y[-1:].copy()
-            self._yp = yp[-1:].copy()
+            _raise_kernel_status(status, t)
+        y, yp = self._noisy_samples(F, P)
         return ProfileSamples(t_start + np.cumsum(H), y[:, None], yp[:, None])
 
     def sample(self) -> Measurement:
