@@ -35,8 +35,11 @@ pytestmark = pytest.mark.ros
 
 SETPOINT = 60.0
 #: Faults a scheduling stall on 2 shared cores may raise without any injected fault (the closed-loop
-#: test sees the same); any other fault during a plant fault is an invented one.
-STALL_FAULTS = {'', 'stale_force'}
+#: test sees the same); any other fault during a plant fault is an invented one. plant_sim stamps a
+#: sample with the instant its tick advanced the plant to, so a stall between that and the publish
+#: makes the sample arrive old (``stale_stamp``, seen once in a fresh clone during "supply
+#: halved"); a stall before the tick leaves a gap (``stale_force``). Same cause, two names.
+STALL_FAULTS = {'', 'stale_force', 'stale_stamp'}
 
 
 class Loop:
