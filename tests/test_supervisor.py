@@ -104,6 +104,36 @@ def test_loss_of_contact_in_track_approaches_again_and_touches_down_softly():
     assert np.all(np.diff([o.reference for o in outs]) <= 200.0 * DT + 1e-9)
 
 
+@pytest.mark.parametrize('sp_rate', [400.0, 0.0, -100.0])
+def test_ramp_closes_the_gap_on_top_of_a_moving_setpoint(sp_rate):
+    """A re-contact on a path's flank: the reference moves with the setpoint and closes its gap.
+
+    Before, the reference moved to the setpoint at ramp_rate alone: on a flank rising at
+    400 N/s it never met it before the flank's top (at 4x feed along the sample path, 0.5 s late
+    and up to 97 N below the setpoint after a leading-edge bounce).
+    """
+    cfg = SupervisorConfig(approach_force=5.0, contact_threshold=2.0, ramp_rate=200.0)
+    sup = Supervisor(cfg)
+    run(sup, 0.0, 10, force=0.0, setpoint=(20.0, 0.0, 0.0))         # approach
+    t0, n = 0.01, 300
+    outs = [sup.step(t0 + k * DT, DT, 3.0, 0.0, 0.01,
+                     (20.0 + sp_rate * k * DT, sp_rate, 7.0)) for k in range(n)]
+    sp = 20.0 + sp_rate * np.arange(n) * DT
+    refs = np.array([o.reference for o in outs])
+    modes = [o.mode for o in outs]
+    assert modes[0] == 'ramp' and modes[-1] == 'track'
+    gap = sp - refs
+    # starts at the measured force (no jump), then the gap shrinks by ramp_rate * dt each period
+    np.testing.assert_allclose(refs[0], 3.0 + 200.0 * DT)
+    k = modes.index('track')
+    np.testing.assert_allclose(gap[:k], 17.0 - 200.0 * DT * np.arange(1, k + 1), atol=1e-9)
+    np.testing.assert_allclose(k * DT, 17.0 / 200.0, atol=2 * DT)   # whatever the setpoint does
+    np.testing.assert_allclose(gap[k:], 0.0, atol=1e-9)
+    # the law sees the reference's own rate (setpoint rate plus the closing rate) and accel
+    np.testing.assert_allclose([o.reference_rate for o in outs[1:k]], sp_rate + 200.0)
+    np.testing.assert_allclose([o.reference_accel for o in outs[:k]], 7.0)
+
+
 @pytest.mark.parametrize('setpoint, kwargs', [
     ((1.0, 0.0, 0.0), {}),                              # below approach_force: expected
     ((0.0, 0.0, 0.0), {}),                              # the path's end / a retract

@@ -12,7 +12,8 @@ safe     a fault is present (or was, until the measurement has been healthy for
 wait     healthy, but no setpoint has arrived yet: valve safe, no fault
 approach soft touch: the wheel is not yet in contact (or lost it); the law tracks the small
          ``approach_force``
-ramp     in contact: the reference moves from the measured force to the setpoint at ``ramp_rate``
+ramp     in contact: the reference starts at the measured force and closes the gap to the
+         setpoint at ``ramp_rate``, moving with the setpoint as it goes (bumpless)
 track    the reference is the setpoint with its derivatives
 ======== =====================================================================================
 
@@ -108,7 +109,8 @@ class SupervisorConfig(ConfigMixin):
     contact_threshold : float
         Measured force that counts as contact [N]; must be below ``approach_force``.
     ramp_rate : float
-        Rate at which the reference moves to the setpoint after contact or a resume [N/s].
+        Rate at which the reference closes its gap to the setpoint after contact or a resume,
+        on top of the setpoint's own motion [N/s].
     resume_hold : float
         How long the measurement must be healthy before the loop resumes after a fault [s].
     contact_loss_time : float
@@ -334,6 +336,7 @@ class Supervisor:
         self.fault = ''
         self._healthy_since = None
         self._ref = 0.0
+        self._sp_prev = None   # the setpoint of the previous ramp period (None: not ramping)
         self._was_engaged = False
         #: Number of times a fault interrupted the loop after it had first engaged [-].
         self.fault_count = 0
@@ -467,6 +470,7 @@ class Supervisor:
             self.mode = 'safe'
             self._healthy_since = None
             self._below_since = None
+            self._sp_prev = None
             return SupervisorOutput('safe', fault, False, nan, nan, nan)
         if self.mode in ('safe', 'wait'):
             if self._healthy_since is None:
@@ -500,16 +504,28 @@ class Supervisor:
                 self._below_since = None
                 self.contact_losses += 1
                 self.mode = 'approach'
+                self._sp_prev = None
                 self._ref = min(self._ref, max(0.0, force))
                 return self._move_towards(min(c.approach_force, sp), dt, 'approach')
         else:
             self._below_since = None
         if self.mode == 'ramp':
-            out = self._move_towards(sp, dt, 'ramp')
-            if abs(sp - self._ref) <= 1e-9:
+            # Close the gap to the setpoint at ramp_rate on top of the setpoint's own motion (a
+            # bumpless transfer). For a constant setpoint this is a ramp to it at ramp_rate;
+            # while the setpoint moves (a re-contact on a path's rising flank) the reference
+            # moves with it, instead of joining it late by the setpoint's own travel.
+            gap = self._ref - self._sp_prev if self._sp_prev is not None else self._ref - sp
+            step = c.ramp_rate * dt
+            closed = min(max(-gap, -step), step)
+            gap += closed
+            self._ref = sp + gap
+            self._sp_prev = sp
+            if abs(gap) <= 1e-9:
                 self.mode = 'track'
+                self._sp_prev = None
                 return SupervisorOutput('track', '', True, sp, sp_rate, sp_accel)
-            return out
+            return SupervisorOutput('ramp', '', True, self._ref,
+                                    sp_rate + (closed / dt if dt > 0 else 0.0), sp_accel)
         self._ref = sp
         return SupervisorOutput('track', '', True, sp, sp_rate, sp_accel)
 

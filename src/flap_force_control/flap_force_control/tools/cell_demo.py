@@ -449,6 +449,8 @@ def main(argv=None) -> int:
         'generator_feed_override_needed': _num(monitor.generator.get('feed_override_needed')),
         'whole_run': clean(whole.to_dict()),
         'safe_state_events': faults,
+        # lift-offs the supervisor re-approached (no fault: sequenced like one, see supervisor)
+        'contact_losses': _int(monitor.controller.get('contact_losses')),
         'fault_messages': sorted(set(monitor.errors)) if faults else [],
         'completed': status == 0,
         'bag': str(bag),
@@ -476,8 +478,17 @@ def main(argv=None) -> int:
           f'{m.chattering_hf_rms:.4f} V RMS above 10 Hz')
     print(f'safe-state events     {faults if faults is not None else "unknown"}'
           + (f" ({'; '.join(summary['fault_messages'])})" if summary['fault_messages'] else ''))
+    losses = summary['contact_losses']
+    print(f'contact losses        {losses if losses is not None else "unknown"} (lift-offs, '
+          're-approached softly)')
     print(f'plots and report      {out}')
     return status
+
+
+def _int(text):
+    """Parse a diagnostics value as an int (None when absent or not a number)."""
+    v = _num(text)
+    return None if v is None else int(v)
 
 
 def _num(text):
