@@ -3,7 +3,8 @@
 Run: python benchmarks/bench_path_harness.py   (prints a Markdown table; BENCHMARKS.md,
 "## Offline path runs"). Each row: the best of ``--repeats`` runs after one warm-up (numba's
 cached kernels loaded), per controller, feed override and backend; the path lasts 24.2 s at the
-file's feed.
+file's feed. ``supervisor`` yes: the controller node's supervisor between setpoint and law (the
+default); no: the law alone (``supervisor=False``), timed in the same run for the ratio.
 """
 
 from __future__ import annotations
@@ -27,20 +28,24 @@ def main() -> None:
         backends.append('python')
     print(f'machine: {platform.processor() or platform.machine()}, Python '
           f'{platform.python_version()}')
-    print('| controller | feed | backend | path time [s] | wall [s] | real time factor |')
-    print('| --- | --- | --- | --- | --- | --- |')
+    print('| controller | feed | backend | supervisor | path time [s] | wall [s] | '
+          'real time factor |')
+    print('| --- | --- | --- | --- | --- | --- | --- |')
     for backend in backends:
         for name in args.controllers:
             for feed in (1.0, 2.0):
-                simulate_path(name, feed_override=feed, backend=backend)    # warm-up
-                best = float('inf')
-                for _ in range(args.repeats):
-                    t0 = time.perf_counter()
-                    res = simulate_path(name, feed_override=feed, backend=backend)
-                    best = min(best, time.perf_counter() - t0)
-                sim = float(res.t[-1])
-                print(f'| {name} | {feed:g}x | {backend} | {sim:.1f} | {best:.2f} | '
-                      f'{sim / best:.0f} |', flush=True)
+                for sup in (True, False):
+                    simulate_path(name, feed_override=feed, backend=backend,
+                                  supervisor=sup)    # warm-up
+                    best = float('inf')
+                    for _ in range(args.repeats):
+                        t0 = time.perf_counter()
+                        res = simulate_path(name, feed_override=feed, backend=backend,
+                                            supervisor=sup)
+                        best = min(best, time.perf_counter() - t0)
+                    sim = float(res.t[-1])
+                    print(f'| {name} | {feed:g}x | {backend} | {"yes" if sup else "no"} | '
+                          f'{sim:.1f} | {best:.2f} | {sim / best:.0f} |', flush=True)
 
 
 if __name__ == '__main__':

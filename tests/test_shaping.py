@@ -160,6 +160,29 @@ def test_harness_path_run_reports_tracking_and_process_error_apart():
     assert summary['path_feasible'] is False
 
 
+def test_harness_path_run_goes_through_the_nodes_supervisor():
+    """At 2x the wheel bounces off the leading edge: the supervisor counts it and re-approaches.
+
+    As the controller node does (live at 2x: 0-1 contact losses per run). Without a supervisor
+    the law keeps pushing through the bounce and nothing is counted.
+    """
+    sup = simulate_path('afsmc', feed_override=2.0)
+    raw = simulate_path('afsmc', feed_override=2.0, supervisor=False)
+    assert sup.contact_losses >= 1 and sup.safe_state_events == 0
+    assert raw.contact_losses is None and sup.summary()['contact_losses'] == sup.contact_losses
+    # the re-approach holds the approach force, then joins the rising flank: measured RMS 1.10 N,
+    # max 20.1 N. The ramp that moved to the setpoint at ramp_rate alone gave 13.7 / 100 N
+    # here (live: 12.1-13.6 / 99-100 N).
+    assert sup.summary()['max_abs_error'] < 40.0 and sup.summary()['rms_error'] < 3.0
+    # a loop that never loses contact on the path sees the same figures either way
+    a = simulate_path('afsmc', feed_override=1.0)
+    b = simulate_path('afsmc', feed_override=1.0, supervisor=False)
+    assert a.contact_losses == 0
+    np.testing.assert_allclose(a.summary()['rms_error'], b.summary()['rms_error'], rtol=0.05)
+    with pytest.raises(ValueError, match='ramp_rate'):
+        simulate_path('afsmc', supervisor={'ramp_rate': -1.0})
+
+
 def test_switching_shaping_on_mid_path_joins_without_a_jump():
     b = build(_values())
     runner = SetpointRunner(b.config, b.profiles, b.path_setpoint)

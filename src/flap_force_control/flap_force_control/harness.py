@@ -369,10 +369,13 @@ class PathRunResult:
     on_path : ndarray of bool
         Samples while the path runs (after the start delay, until the path end).
     safe_state_events : int
-        Times the supervisor's force checks (``force_limit``, ``force_min``) would
-        have tripped the safe state.
+        Times a fault put the valve in the safe state (the supervisor's ``fault_count``);
+        without a supervisor, times its force checks (``force_limit``, ``force_min``) would
+        have.
     feed_override : float
     shaping : str
+    contact_losses : int or None
+        Lift-offs the supervisor re-approached (None: run without a supervisor).
     feasibility : dict
         ``{'feasible', 'feed_override_needed', 'at_arc_length_mm', 'max_deviation'}`` of the
         shaped path (see :meth:`~flap_force_control.setpoint.PathSetpoint.feasibility`).
@@ -391,6 +394,7 @@ class PathRunResult:
     safe_state_events: int
     feed_override: float
     shaping: str
+    contact_losses: int | None = None
     feasibility: dict = field(default_factory=dict)
 
     def metrics(self, hf_cutoff_hz: float = 10.0):
@@ -417,6 +421,7 @@ class PathRunResult:
             'chattering_tv': tm.chattering_tv,
             'process_error': self.process_error().to_dict(),
             'safe_state_events': self.safe_state_events,
+            'contact_losses': self.contact_losses,
             **self.feasibility,
         }
 
@@ -437,6 +442,7 @@ def simulate_path(
     deadband: DeadbandConfig | Mapping | None = None,
     rate_filter: RateFilterConfig | Mapping | None = None,
     backend: str = 'auto',
+    supervisor: Any = True,
 ) -> PathRunResult:
     """Run a controller along a path as the cell demo does, without ROS.
 
@@ -450,6 +456,10 @@ def simulate_path(
     (``PneumaticPlant.set_curvature_radius``), as ``plant_sim`` does with
     ``follow_setpoint_curvature``. The plant starts touching at the path's first setpoint;
     the path starts after ``start_delay`` and the run ends at the path end.
+
+    The controller node's supervisor (:class:`~flap_force_control.supervisor.Supervisor`) sits
+    between the setpoint and the law as in the node: its faults put the valve in the safe state,
+    a lift-off is re-approached (``contact_losses``) and the law tracks its reference.
 
     Parameters
     ----------
@@ -476,6 +486,11 @@ def simulate_path(
     backend : {'auto', 'python', 'numba'}
         Plant backend; ``auto`` takes numba when it is installed (about 10 times faster
         than Python for one plant).
+    supervisor : bool, SupervisorConfig or mapping
+        True (default): the node's default supervisor; a
+        :class:`~flap_force_control.supervisor.SupervisorConfig` or a mapping of its fields;
+        False: none, the law tracks the held setpoint directly and ``safe_state_events``
+        counts where the force checks would have tripped.
 
     Returns
     -------
@@ -485,7 +500,7 @@ def simulate_path(
 
     from .controllers import config_class
     from .setpoint_runner import SPECS, SetpointRunner, build
-    from .supervisor import SupervisorConfig, held_setpoint
+    from .supervisor import LoopConfig, Supervisor, SupervisorConfig, held_setpoint
 
     if name not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {name!r}')
@@ -500,7 +515,20 @@ def simulate_path(
     ctrl = make_controller(name, config if config is not None else config_class(name)(),
                            nominal or nominal_model(), deadband=deadband)
     filt = make_rate_filter(rate_filter, n=None)
-    sup = SupervisorConfig()
+    sup_cfg = SupervisorConfig()
+    if isinstance(supervisor, SupervisorConfig):
+        sup_cfg = supervisor
+    elif isinstance(supervisor, Mapping):
+        sup_cfg = SupervisorConfig(**supervisor)
+    elif not isinstance(supervisor, bool):
+        raise ValueError(f'supervisor must be a bool, SupervisorConfig or mapping, got '
+                         f'{supervisor!r}')
+    reason = sup_cfg.validate()
+    if reason:
+        raise ValueError(f'supervisor: {reason}')
+    sup = Supervisor(sup_cfg, period=float(dt)) if supervisor is not False else None
+    safe_voltage = LoopConfig().safe_voltage
+    engaged_before = False
     runner.restart(0.0)
     first, _ = runner.step(0.0)
     plant.reset(force=float(first.force))
@@ -529,25 +557,43 @@ def simulate_path(
                 except ValueError:
                     pass  # plant_sim keeps the previous radius and warns
         r, dr, ddr = held_setpoint(msg, tk - t_msg, hold_max)
-        y = float(plant.measure().force[0])
-        dy = filt.update(y, dt)
-        o = ctrl.update(y, dy, r, dr, ddr, dt)
-        bad = abs(y) > sup.force_limit or y < sup.force_min
-        events += bad and not tripped
-        tripped = bad
+        meas = plant.measure()
+        y = float(meas.force[0])
+        if sup is None:
+            dy = filt.update(y, dt)
+            o = ctrl.update(y, dy, r, dr, ddr, dt)
+            command, limited = float(o.command), bool(o.limited)
+            bad = abs(y) > sup_cfg.force_limit or y < sup_cfg.force_min
+            events += bad and not tripped
+            tripped = bad
+        else:   # as the controller node's _step
+            so = sup.step(tk, dt, y, 0.0, float(meas.position[0]), (r, dr, ddr), y)
+            if so.engaged:
+                if not engaged_before:
+                    ctrl.reset()
+                    filt.reset()
+                dy = filt.update(y, dt)
+                o = ctrl.update(y, dy, so.reference, so.reference_rate, so.reference_accel, dt)
+                command, limited = float(o.command), bool(o.limited)
+            else:
+                filt.update(y, dt)
+                command, limited = safe_voltage, False
+            engaged_before = so.engaged
         s = runner.s
         out['t'].append(tk)
         out['r'].append(r)
         out['y'].append(y)
         out['f'].append(float(plant.true_force[0]))
-        out['u'].append(float(o.command))
-        out['lim'].append(bool(o.limited))
+        out['u'].append(command)
+        out['lim'].append(limited)
         out['s'].append(s)
         out['on'].append(tk >= start_delay and not runner.at_path_end)
-        plant.step(o.command, dt)
+        plant.step(command, dt)
         k += 1
         if runner.at_path_end:
             break
+    if sup is not None:
+        events = sup.fault_count
     arr = {k: np.asarray(v) for k, v in out.items()}
     arr['p'] = np.asarray(ps.target_force(arr['s']), dtype=float)
     return PathRunResult(
@@ -555,5 +601,6 @@ def simulate_path(
         measured=arr['y'], true_force=arr['f'], command=arr['u'],
         limited=arr['lim'].astype(bool), arc_length=arr['s'], on_path=arr['on'].astype(bool),
         safe_state_events=int(events), feed_override=float(feed_override),
+        contact_losses=None if sup is None else int(sup.contact_losses),
         shaping=b.config.shaping,
         feasibility=ps.feasibility(float(feed_override)))

@@ -4,7 +4,8 @@ Runs :func:`flap_force_control.harness.simulate_path` (no ROS; the setpoint gene
 the controller law and the plant model on the numba backend, curvature applied to the contact
 as ``plant_sim`` does) for each controller, feed override and shaping, and prints one table row
 each: tracking error against the published setpoint (RMS, max), process error against the
-unshaped process target (RMS, max), safe-state events, and the feed override the path needs.
+unshaped process target (RMS, max), safe-state events, contact losses (lift-offs the supervisor
+re-approached, as in the controller node), and the feed override the path needs.
 
     python -m flap_force_control.tools.path_study --feeds 1 2 --json out/path_study.json
 """
@@ -78,7 +79,8 @@ def _fmt(row) -> str:
     pe = row['process_error']
     return (f"| {row['controller']} | {row['feed_override']:g} | {row['shaping']} | "
             f"{row['rms_error']:.3f} | {row['max_abs_error']:.2f} | {pe['rms']:.2f} | "
-            f"{pe['max']:.1f} | {row['safe_state_events']} | {row['feed_override_needed']:.3g} |")
+            f"{pe['max']:.1f} | {row['safe_state_events']} | {row['contact_losses']} | "
+            f"{row['feed_override_needed']:.3g} |")
 
 
 def main(argv=None) -> int:
@@ -93,8 +95,8 @@ def main(argv=None) -> int:
         if not all(math.isfinite(f) and f > 0 for f in args.feeds):
             raise ValueError(f'feed overrides must be finite and > 0, got {args.feeds}')
         print('| controller | feed | shaping | RMS e [N] | max e [N] | process RMS [N] | '
-              'process max [N] | safe-state events | feed override needed |')
-        print('| --- | --- | --- | --- | --- | --- | --- | --- | --- |')
+              'process max [N] | safe-state events | contact losses | feed override needed |')
+        print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
         rows = run_study(args.controllers, args.feeds, args.shaping, params, args.seed,
                          progress=lambda r: print(_fmt(r), flush=True))
     except ValueError as exc:
