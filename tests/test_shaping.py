@@ -170,8 +170,8 @@ def test_harness_path_run_goes_through_the_nodes_supervisor():
     raw = simulate_path('afsmc', feed_override=2.0, supervisor=False)
     assert sup.contact_losses >= 1 and sup.safe_state_events == 0
     assert raw.contact_losses is None and sup.summary()['contact_losses'] == sup.contact_losses
-    # the re-approach holds the approach force, then joins the rising flank: measured RMS 1.10 N,
-    # max 20.1 N. The ramp that moved to the setpoint at ramp_rate alone gave 13.7 / 100 N
+    # the re-approach holds the approach force, then joins the rising flank: measured RMS 1.12 N,
+    # max 20.5 N. The ramp that moved to the setpoint at ramp_rate alone gave 13.7 / 100 N
     # here (live: 12.1-13.6 / 99-100 N).
     assert sup.summary()['max_abs_error'] < 40.0 and sup.summary()['rms_error'] < 3.0
     # a loop that never loses contact on the path sees the same figures either way

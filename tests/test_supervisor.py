@@ -104,8 +104,12 @@ def test_loss_of_contact_in_track_approaches_again_and_touches_down_softly():
     assert np.all(np.diff([o.reference for o in outs]) <= 200.0 * DT + 1e-9)
 
 
-@pytest.mark.parametrize('sp_rate', [400.0, 0.0, -100.0])
-def test_ramp_closes_the_gap_on_top_of_a_moving_setpoint(sp_rate):
+@pytest.mark.parametrize('sp_rate, closing', [
+    (400.0, 200.0),     # moving away from the reference: followed, the gap shrinks at ramp_rate
+    (0.0, 200.0),       # constant: the plain ramp
+    (-100.0, 300.0),    # moving towards it: not followed, the two meet (100 + 200 N/s)
+])
+def test_ramp_closes_the_gap_and_follows_a_setpoint_moving_away(sp_rate, closing):
     """A re-contact on a path's flank: the reference moves with the setpoint and closes its gap.
 
     Before, the reference moved to the setpoint at ramp_rate alone: on a flank rising at
@@ -123,15 +127,30 @@ def test_ramp_closes_the_gap_on_top_of_a_moving_setpoint(sp_rate):
     modes = [o.mode for o in outs]
     assert modes[0] == 'ramp' and modes[-1] == 'track'
     gap = sp - refs
-    # starts at the measured force (no jump), then the gap shrinks by ramp_rate * dt each period
+    # starts at the measured force (no jump), then the gap shrinks by `closing` per second
     np.testing.assert_allclose(refs[0], 3.0 + 200.0 * DT)
     k = modes.index('track')
-    np.testing.assert_allclose(gap[:k], 17.0 - 200.0 * DT * np.arange(1, k + 1), atol=1e-9)
-    np.testing.assert_allclose(k * DT, 17.0 / 200.0, atol=2 * DT)   # whatever the setpoint does
+    expect = 17.0 - 200.0 * DT - closing * DT * np.arange(k)
+    np.testing.assert_allclose(gap[:k], expect, atol=1e-9)
+    np.testing.assert_allclose(k * DT, 17.0 / closing, atol=2 * DT)
     np.testing.assert_allclose(gap[k:], 0.0, atol=1e-9)
-    # the law sees the reference's own rate (setpoint rate plus the closing rate) and accel
-    np.testing.assert_allclose([o.reference_rate for o in outs[1:k]], sp_rate + 200.0)
-    np.testing.assert_allclose([o.reference_accel for o in outs[:k]], 7.0)
+    # the law sees the reference's own rate and, while it follows, the setpoint's accel
+    rates = [o.reference_rate for o in outs[1:k]]
+    np.testing.assert_allclose(rates, max(sp_rate, 0.0) + 200.0)
+    np.testing.assert_allclose([o.reference_accel for o in outs[1:k]],
+                               7.0 if sp_rate > 0 else 0.0)
+
+
+def test_ramp_never_passes_the_setpoint_nor_goes_negative():
+    """A setpoint falling fast past a low reference (the leading edge's fall after a bounce)."""
+    sup = Supervisor(SupervisorConfig(approach_force=5.0, contact_threshold=2.0, ramp_rate=200.0))
+    run(sup, 0.0, 10, force=0.0, setpoint=(40.0, 0.0, 0.0))
+    outs = [sup.step(0.01 + k * DT, DT, 3.0, 0.0, 0.01,
+                     (max(40.0 - 1000.0 * k * DT, 10.0), -1000.0, 0.0)) for k in range(100)]
+    refs = np.array([o.reference for o in outs])
+    sps = np.maximum(40.0 - 1000.0 * np.arange(100) * DT, 10.0)
+    assert np.all(refs >= 3.0) and np.all(refs <= sps + 1e-9)
+    assert outs[-1].mode == 'track' and refs[-1] == pytest.approx(10.0)
 
 
 @pytest.mark.parametrize('setpoint, kwargs', [

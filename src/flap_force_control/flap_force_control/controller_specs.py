@@ -89,7 +89,8 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('contact_threshold', 'Measured force that counts as contact '
           '(below approach_force).', 'N', 0.01, 500.0),
         S('ramp_rate', 'Rate at which the reference closes its gap to the setpoint after '
-          "contact or a resume (on top of the setpoint's own motion).", 'N/s', 0.1, 1e5),
+          "contact or a resume (on top of the setpoint's motion away from it).", 'N/s', 0.1,
+          1e5),
         S('resume_hold', 'How long the measurement must be healthy before the loop '
           'resumes after a fault.', 's', 0.0, 60.0),
         S('contact_loss_time', 'With soft_touch: a force below contact_threshold for this long '

@@ -13,7 +13,8 @@ wait     healthy, but no setpoint has arrived yet: valve safe, no fault
 approach soft touch: the wheel is not yet in contact (or lost it); the law tracks the small
          ``approach_force``
 ramp     in contact: the reference starts at the measured force and closes the gap to the
-         setpoint at ``ramp_rate``, moving with the setpoint as it goes (bumpless)
+         setpoint at ``ramp_rate``; it moves with the setpoint where the setpoint moves away
+         from it (bumpless), and never passes it
 track    the reference is the setpoint with its derivatives
 ======== =====================================================================================
 
@@ -110,7 +111,7 @@ class SupervisorConfig(ConfigMixin):
         Measured force that counts as contact [N]; must be below ``approach_force``.
     ramp_rate : float
         Rate at which the reference closes its gap to the setpoint after contact or a resume,
-        on top of the setpoint's own motion [N/s].
+        on top of the setpoint's own motion away from it [N/s].
     resume_hold : float
         How long the measurement must be healthy before the loop resumes after a fault [s].
     contact_loss_time : float
@@ -510,22 +511,31 @@ class Supervisor:
         else:
             self._below_since = None
         if self.mode == 'ramp':
-            # Close the gap to the setpoint at ramp_rate on top of the setpoint's own motion (a
-            # bumpless transfer). For a constant setpoint this is a ramp to it at ramp_rate;
-            # while the setpoint moves (a re-contact on a path's rising flank) the reference
-            # moves with it, instead of joining it late by the setpoint's own travel.
-            gap = self._ref - self._sp_prev if self._sp_prev is not None else self._ref - sp
+            # Close the gap to the setpoint at ramp_rate, and where the setpoint moves away from
+            # the reference move with it (a re-contact on a path's rising flank joins the flank
+            # in gap / ramp_rate instead of chasing it at ramp_rate alone). Where the setpoint
+            # moves towards the reference, the reference does not follow it: the two meet, and
+            # the reference never passes the setpoint nor leaves [min, max] of the two. For a
+            # constant setpoint this is the plain ramp at ramp_rate.
+            ref = self._ref
+            follow = 0.0
+            if self._sp_prev is not None:
+                d_sp = sp - self._sp_prev
+                if d_sp * (self._sp_prev - ref) > 0.0:   # moving away from the reference
+                    follow = d_sp
             step = c.ramp_rate * dt
-            closed = min(max(-gap, -step), step)
-            gap += closed
-            self._ref = sp + gap
+            moved = ref + follow
+            closed = min(max(sp - moved, -step), step)
+            self._ref = moved + closed
             self._sp_prev = sp
-            if abs(gap) <= 1e-9:
+            if abs(sp - self._ref) <= 1e-9:
                 self.mode = 'track'
                 self._sp_prev = None
                 return SupervisorOutput('track', '', True, sp, sp_rate, sp_accel)
-            return SupervisorOutput('ramp', '', True, self._ref,
-                                    sp_rate + (closed / dt if dt > 0 else 0.0), sp_accel)
+            closing = closed / dt if dt > 0 else 0.0
+            if follow:
+                return SupervisorOutput('ramp', '', True, self._ref, sp_rate + closing, sp_accel)
+            return SupervisorOutput('ramp', '', True, self._ref, closing, 0.0)
         self._ref = sp
         return SupervisorOutput('track', '', True, sp, sp_rate, sp_accel)
 
