@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from flap_force_control.supervisor import Supervisor, SupervisorConfig
+from flap_force_control.supervisor import Supervisor, SupervisorConfig, loop_step
 
 DT = 1e-3
 SP = (60.0, 0.0, 0.0)
@@ -327,3 +328,34 @@ def test_trigger_setting_and_period_are_checked():
         LoopConfig(trigger='interrupt')
     with pytest.raises(ValueError, match='period'):
         Supervisor(period=0.0)
+
+
+class _Recorder:
+    """A stub law and rate filter that records its calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def reset(self):
+        self.calls.append('reset')
+
+    def update(self, *args):
+        self.calls.append(('update', args[0]))
+        return SimpleNamespace(command=4.2, limited=True) if len(args) > 2 else 0.0
+
+
+def test_loop_step_engages_the_law_afresh_and_holds_the_safe_voltage_otherwise():
+    """One period as the controller node and the path harness run it (supervisor.loop_step)."""
+    sup, law, filt = Supervisor(SupervisorConfig(soft_touch=False)), _Recorder(), _Recorder()
+    step = loop_step(sup, law, filt, 0.0, False, 0.0, DT, 30.0, 0.0, 0.01, SP)
+    assert step.supervisor.mode == 'ramp' and (step.command, step.limited) == (4.2, True)
+    assert law.calls == ['reset', ('update', 30.0)] and filt.calls == ['reset', ('update', 30.0)]
+    step = loop_step(sup, law, filt, 0.0, True, DT, DT, 30.0, 0.0, 0.01, SP)   # no new reset
+    assert law.calls[2:] == [('update', 30.0)] and filt.calls[2:] == [('update', 30.0)]
+    # a fault: the safe voltage, the law untouched, the filter fed only with finite samples
+    for force, fed in ((250.0, True), (math.nan, False), (None, False)):
+        n_law, n_filt = len(law.calls), len(filt.calls)
+        step = loop_step(sup, law, filt, -1.5, True, 2 * DT, DT, force, 0.0, 0.01, SP)
+        assert not step.supervisor.engaged and step.output is None
+        assert (step.command, step.limited) == (-1.5, False)
+        assert len(law.calls) == n_law and len(filt.calls) == n_filt + fed

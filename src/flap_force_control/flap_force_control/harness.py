@@ -500,7 +500,14 @@ def simulate_path(
 
     from .controllers import config_class
     from .setpoint_runner import SPECS, SetpointRunner, build
-    from .supervisor import LoopConfig, Supervisor, SupervisorConfig, held_setpoint
+    from .supervisor import (
+        ENGAGED_MODES,
+        LoopConfig,
+        Supervisor,
+        SupervisorConfig,
+        held_setpoint,
+        loop_step,
+    )
 
     if name not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {name!r}')
@@ -515,20 +522,18 @@ def simulate_path(
     ctrl = make_controller(name, config if config is not None else config_class(name)(),
                            nominal or nominal_model(), deadband=deadband)
     filt = make_rate_filter(rate_filter, n=None)
-    sup_cfg = SupervisorConfig()
     if isinstance(supervisor, SupervisorConfig):
         sup_cfg = supervisor
     elif isinstance(supervisor, Mapping):
-        sup_cfg = SupervisorConfig(**supervisor)
-    elif not isinstance(supervisor, bool):
+        sup_cfg = SupervisorConfig(**supervisor)    # refuses a bad value with its reason
+    elif isinstance(supervisor, bool):
+        sup_cfg = SupervisorConfig()
+    else:
         raise ValueError(f'supervisor must be a bool, SupervisorConfig or mapping, got '
                          f'{supervisor!r}')
-    reason = sup_cfg.validate()
-    if reason:
-        raise ValueError(f'supervisor: {reason}')
     sup = Supervisor(sup_cfg, period=float(dt)) if supervisor is not False else None
     safe_voltage = LoopConfig().safe_voltage
-    engaged_before = False
+    was_engaged = False
     runner.restart(0.0)
     first, _ = runner.step(0.0)
     plant.reset(force=float(first.force))
@@ -566,19 +571,11 @@ def simulate_path(
             bad = abs(y) > sup_cfg.force_limit or y < sup_cfg.force_min
             events += bad and not tripped
             tripped = bad
-        else:   # as the controller node's _step
-            so = sup.step(tk, dt, y, 0.0, float(meas.position[0]), (r, dr, ddr), y)
-            if so.engaged:
-                if not engaged_before:
-                    ctrl.reset()
-                    filt.reset()
-                dy = filt.update(y, dt)
-                o = ctrl.update(y, dy, so.reference, so.reference_rate, so.reference_accel, dt)
-                command, limited = float(o.command), bool(o.limited)
-            else:
-                filt.update(y, dt)
-                command, limited = safe_voltage, False
-            engaged_before = so.engaged
+        else:   # the controller node's period
+            step = loop_step(sup, ctrl, filt, safe_voltage, was_engaged, tk, dt, y, 0.0,
+                             float(meas.position[0]), (r, dr, ddr), y)
+            command, limited = float(step.command), bool(step.limited)
+            was_engaged = step.supervisor.mode in ENGAGED_MODES
         s = runner.s
         out['t'].append(tk)
         out['r'].append(r)

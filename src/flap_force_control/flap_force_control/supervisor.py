@@ -56,20 +56,23 @@ touch-down; with it the touch-down is as soft as the first one. Setpoints below
 :class:`LoopConfig` holds the settings of the loop around the law and the supervisor (rate, safe
 voltage, tool-weight compensation, tare, setpoint hold), and :func:`held_setpoint`,
 :func:`outboard_weight` and :func:`tare` are the loop's arithmetic on the measurement and the
-setpoint, so the controller node only converts messages.
+setpoint, and :func:`loop_step` is one period of the loop (supervisor, then the law or the safe
+voltage), so the controller node only converts messages and the offline path harness runs the
+same period.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from math import isfinite
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from flap_force_common.config import ConfigMixin
 
 __all__ = ['DT_MAX_PERIODS', 'DT_MIN_PERIODS', 'ENGAGED_MODES', 'FAULTS', 'GRAVITY', 'MODES',
-           'STAMP_FAULTS', 'TRIGGERS', 'LoopConfig', 'SupervisorConfig', 'SupervisorOutput',
-           'Supervisor', 'held_setpoint', 'outboard_weight', 'tare']
+           'STAMP_FAULTS', 'TRIGGERS', 'LoopConfig', 'LoopStep', 'SupervisorConfig',
+           'SupervisorOutput', 'Supervisor', 'held_setpoint', 'loop_step', 'outboard_weight',
+           'tare']
 
 MODES = ('safe', 'wait', 'approach', 'ramp', 'track')
 #: Modes in which the control law runs.
@@ -544,3 +547,61 @@ class Supervisor:
         delta = min(max(target - self._ref, -step), step)
         self._ref += delta
         return SupervisorOutput(mode, '', True, self._ref, delta / dt if dt > 0 else 0.0, 0.0)
+
+
+class LoopStep(NamedTuple):
+    """One period of the force loop (:func:`loop_step`).
+
+    Attributes
+    ----------
+    supervisor : SupervisorOutput
+        What the supervisor decided.
+    output : object or None
+        The law's output (None in the safe state).
+    command : float
+        Valve command [V]: the law's, or the safe voltage.
+    limited : bool
+        The law's command was clipped.
+    """
+
+    supervisor: SupervisorOutput
+    output: Any
+    command: float
+    limited: bool
+
+
+def loop_step(supervisor: Supervisor, law, rate_filter, safe_voltage: float, was_engaged: bool,
+              t: float, dt: float, force, force_age, position=None, setpoint=None,
+              raw=None) -> LoopStep:
+    """Run one period of the force loop: the supervisor, then the law or the safe voltage.
+
+    Engaging (``was_engaged`` False, the supervisor engaged now) starts the law and the rate
+    filter afresh: no transfer from the exhaust voltage, which would hold the valve open to
+    exhaust while the blend decays; the supervisor's approach and ramp keep the start soft. In
+    the safe state the rate filter still sees every finite sample.
+
+    Parameters
+    ----------
+    supervisor : Supervisor
+    law
+        The control law (``update(force, rate, r, dr, ddr, dt)``, ``reset()``).
+    rate_filter
+        Measured-rate filter (``update(force, dt)``, ``reset()``).
+    safe_voltage : float
+        Valve command in the safe state [V].
+    was_engaged : bool
+        The previous period's mode was one of :data:`ENGAGED_MODES`.
+    t, dt, force, force_age, position, setpoint, raw
+        As for :meth:`Supervisor.step`.
+    """
+    sup = supervisor.step(t, dt, force, force_age, position, setpoint, raw)
+    if sup.engaged:
+        if not was_engaged:
+            law.reset()
+            rate_filter.reset()
+        rate = rate_filter.update(force, dt)
+        out = law.update(force, rate, sup.reference, sup.reference_rate, sup.reference_accel, dt)
+        return LoopStep(sup, out, out.command, out.limited)
+    if force is not None and force - force == 0.0:   # finite
+        rate_filter.update(force, dt)
+    return LoopStep(sup, None, safe_voltage, False)

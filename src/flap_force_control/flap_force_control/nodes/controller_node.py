@@ -62,6 +62,7 @@ from flap_force_control.supervisor import (
     ENGAGED_MODES,
     Supervisor,
     held_setpoint,
+    loop_step,
     outboard_weight,
     tare,
 )
@@ -302,27 +303,12 @@ class ControllerNode(Node):
         raw = self._force
         age = None if self._force_rx is None else now - self._force_rx
         force = None if raw is None else self.compensated(raw)
-        sup = self.supervisor.step(now, dt, force, age, self._position, self.setpoint_now(now),
-                                   raw)
+        step = loop_step(self.supervisor, self.law, self.rate_filter, self.loop.safe_voltage,
+                         self.last_mode in ENGAGED_MODES, now, dt, force, age, self._position,
+                         self.setpoint_now(now), raw)
+        sup, out, command, limited = step
         if sup.fault != self.last_fault:
             self._diag_due = True
-        if sup.engaged:
-            if self.last_mode not in ENGAGED_MODES:
-                # Engaging from the safe state: start the law afresh (no transfer from the exhaust
-                # voltage, which would hold the valve open to exhaust while the blend decays); the
-                # supervisor's approach and ramp keep the start soft.
-                self.law.reset()
-                self.rate_filter.reset()
-            rate = self.rate_filter.update(force, dt)
-            out = self.law.update(force, rate, sup.reference, sup.reference_rate,
-                                  sup.reference_accel, dt)
-            command, limited = out.command, out.limited
-        else:
-            if force is not None and force - force == 0.0:   # finite
-                self.rate_filter.update(force, dt)
-            out = None
-            command = self.loop.safe_voltage
-            limited = False
         self.last_command = command
         self.last_output = out
         self.last_mode = sup.mode
