@@ -935,7 +935,6 @@ class PneumaticPlant:
                 self.step(U[j], H[j])
                 F[j] = self._X[5, 0]
                 P[j] = self._X[1, 0]
-            t = self._t
         else:
             q = self._q1
             Scmd = _area_command(np.clip(U, q[0], q[1]), q[2], q[3], q[4], q[5])
