@@ -256,7 +256,7 @@ def _start(rig, name, module, cls):
         executor.add_node(vio)
         if name == 'virtual_io':
             return vio
-        overrides = [Parameter('port', value=int(vio.server.port))]
+        overrides = [Parameter('port', value=int(vio.port))]
     node_cls = getattr(importlib.import_module(module), cls)
     node = node_cls(context=context, parameter_overrides=overrides)
     nodes.append(node)

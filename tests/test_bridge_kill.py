@@ -7,22 +7,21 @@ What matters on a real cell: when the controller dies, the valve is exhausted wi
 
 * must hold: the bridge's first safe write after the kill (``valve_applied``, its own record of
   each exchange, stamped at the exchange) carries ``command_timeout`` and 0 V;
-* asserted: the module's output register (virtual_io's ``output_voltage`` on /diagnostics, a
-  report every 50 ms, stamped by virtual_io) reads 0 V, and stays there, from a report stamped
-  within ``command_timeout`` + :data:`MARGIN` of the last ``valve_command``'s stamp (stamps taken
-  by the processes themselves on one wall clock, so this test's own scheduling does not enter);
-  printed: whether the bridge wrote it or the module's fieldbus watchdog zeroed it, and the
-  largest gaps of the bridge loop's exchanges and of the module's reports.
+* asserted: the module's output register reads 0 V, and stays there, from an instant within
+  ``command_timeout`` + :data:`MARGIN` of the last ``valve_command``'s stamp. The instant is the
+  module's own record (``output_since`` in virtual_io's /diagnostics, system time), the stamps are
+  taken by the processes themselves on one wall clock, so neither this test's scheduling nor a late
+  report enters; printed: whether the bridge wrote it or the module's fieldbus watchdog zeroed it,
+  and the largest gaps of the bridge loop's exchanges and of virtual_io's reports.
 
 Before the bridge's loop moved into a child process (``io_process``, now the default) the safe
 output came 1.0-3.1 s late now and then (8 of 67 kills), because the bridge's Modbus loop thread
 and virtual_io's executor blocked inside ``publish()`` on a Fast DDS shared-memory port mutex the
-killed controller held (the same stall as in test_faults_live, RELIABILITY.md). Now the bridge's
-child keeps its watchdog (its safe write 101-109 ms after the last command in every kill of the
-runs here); what is left is the simulated module's own stall (virtual_io is a ROS process: its
-reports and its Modbus server stop for about 1 s, seen in 1 of about 20 kills), reported as
-expected-to-fail after the must-holds when virtual_io's reports were silent for most of the
-delay. A late safe output without that signature fails at once.
+killed controller held (the same stall as in test_faults_live, RELIABILITY.md). Then the
+simulated module was left (its reports and its Modbus server stopped for about 1 s in 1 of about
+20 kills, an expected failure here); since virtual_io's module, server and physics run in a child
+process of their own as well (its ``io_process``), a stalled ROS side only delays its reports. A
+late safe output fails.
 """
 from __future__ import annotations
 
@@ -79,7 +78,8 @@ class Observer:
             self.diag[st.name] = (st.level, st.message, vals)
             if st.name == 'virtual_io: module':
                 self.module.append((_sec(msg.header.stamp), float(vals['output_voltage']),
-                                    int(vals['watchdog_expiries'])))
+                                    int(vals['watchdog_expiries']),
+                                    float(vals['output_since'])))
 
     def setpoint(self, force):
         self.pub.publish(rh.flat_setpoint(self.node, force))
@@ -105,7 +105,7 @@ def test_controller_sigkill_bridge_writes_the_safe_output_within_command_timeout
     obs = Observer(ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(obs.node)
-    rep, delays, out_delays, gaps, stalls = [], [], [], [], []
+    rep, delays, out_delays, gaps, ros_stalls = [], [], [], [], []
     try:
         obs.setpoint(40.0)
         for k in range(KILLS):
@@ -133,17 +133,21 @@ def test_controller_sigkill_bridge_writes_the_safe_output_within_command_timeout
                 return any(a[2] and a[0] > t_kill - 0.2 for a in obs.applied[-50:])
 
             assert rh.spin_until(ex, safe_written, 5.0), f'kill {k}: no safe write'
-            rh.spin_until(ex, lambda: False, 0.5)   # the module's reports after the safe write
             last_cmd = max(c[0] for c in obs.cmds)
-            # the module's output register: its first report of 0 V after the last command from
-            # which on it stays at 0 V (an engaged command can be 0 V too)
             before = [m for m in obs.module if m[0] <= last_cmd]
-            after = [m for m in obs.module if m[0] > last_cmd]
-            live = [i for i, m in enumerate(after) if m[1] != 0.0]
-            zero = after[live[-1] + 1] if live and live[-1] + 1 < len(after) else (
-                after[0] if after and not live else None)
-            assert before and zero is not None, f'kill {k}: module output {obs.module[-3:]}'
-            out_delay = zero[0] - last_cmd
+
+            def zero_reported(last_cmd=last_cmd):
+                # a report stamped after the last command that reads 0 V, with the module's own
+                # record of when the output took it (virtual_io's ROS side, which publishes the
+                # reports, may be late; the module in its child process is not)
+                return any(m[0] > last_cmd + 0.05 and m[1] == 0.0 for m in obs.module[-5:])
+
+            assert rh.spin_until(ex, zero_reported, 6.0), \
+                f'kill {k}: module output {obs.module[-3:]}'
+            rh.spin_until(ex, lambda: False, 0.3)   # it stays at 0 V
+            zero = obs.module[-1]
+            assert before and zero[1] == 0.0, f'kill {k}: module output {obs.module[-3:]}'
+            out_delay = zero[3] - last_cmd
             by_watchdog = zero[2] > before[-1][2]
             # the bridge's own record: its first safe write, and its loop's largest gap up to it
             first_safe = next(a for a in obs.applied if a[0] > last_cmd and a[2])
@@ -155,36 +159,30 @@ def test_controller_sigkill_bridge_writes_the_safe_output_within_command_timeout
             delays.append(delay)
             out_delays.append(out_delay)
             gaps.append(gap)
+            if report_gap > 0.5:
+                ros_stalls.append(report_gap)
             who = 'module watchdog' if by_watchdog else 'written by the bridge'
-            rep.append(f'kill {k}: module output 0 V in its report {1000 * out_delay:.0f} ms after '
-                       f'the last valve_command ({who}); the bridge wrote the safe output '
+            rep.append(f'kill {k}: module output 0 V {1000 * out_delay:.0f} ms after the last '
+                       f'valve_command (its own record; {who}); the bridge wrote the safe output '
                        f'({first_safe[3]}) {1000 * delay:.1f} ms after it; largest gaps: the '
-                       f"bridge loop's {1000 * gap:.1f} ms, the module's reports "
+                       f"bridge loop's {1000 * gap:.1f} ms, virtual_io's reports "
                        f'{1000 * report_gap:.1f} ms')
             print(rep[-1])
-            # The simulated module is itself a ROS process (virtual_io): the Fast DDS
-            # shared-memory stall (RELIABILITY.md) can stop it for about 1 s, reports and
-            # Modbus server alike. The bridge's child then meets a silent module (timeouts, a
-            # reconnect whose watchdog set-up fails) and its first safe write names that link
-            # fault; a real module does not stall with the ROS processes.
-            module_stalled = report_gap > 0.5
-            if not module_stalled:
-                assert first_safe[3] == 'command_timeout', (first_safe, rep[-1])
+            # Both the bridge's loop and the virtual module run in child processes of their own
+            # (io_process): a Fast DDS shared-memory stall of a ROS process after the kill
+            # (RELIABILITY.md) may delay the reports, never the safe output
+            assert first_safe[3] == 'command_timeout', (first_safe, rep[-1])
             assert first_safe[1] == 0.0, first_safe
-            if out_delay >= COMMAND_TIMEOUT + MARGIN:
-                # Since the bridge's loop and watchdog run in their child process (io_process),
-                # only the module's stall may make the safe output late: recognised by
-                # virtual_io's reports silent for most of the delay; any other late safe output
-                # fails at once.
-                assert report_gap > out_delay - COMMAND_TIMEOUT - MARGIN, rep[-1]
-                stalls.append(rep[-1])
+            assert last_cmd < zero[3], rep[-1]
+            assert out_delay < COMMAND_TIMEOUT + MARGIN, rep[-1]
             for name in ('virtual_io', 'daq_bridge'):
                 assert procs[name].poll() is None, f'{name} died'
         print(f'module output 0 V after the last command: '
               f'{", ".join(f"{1000 * d:.0f}" for d in out_delays)} ms; the bridge\'s safe write: '
               f'{", ".join(f"{1000 * d:.1f}" for d in delays)} ms (command_timeout '
               f'{1000 * COMMAND_TIMEOUT:.0f} ms); bridge loop gaps '
-              f'{", ".join(f"{1000 * g:.1f}" for g in gaps)} ms; stalls: {len(stalls)}')
+              f'{", ".join(f"{1000 * g:.1f}" for g in gaps)} ms; virtual_io ROS-side stalls '
+              f'(reports silent > 0.5 s, the output on time regardless): {len(ros_stalls)}')
     finally:
         ex.shutdown()
         obs.node.destroy_node()
@@ -192,7 +190,3 @@ def test_controller_sigkill_bridge_writes_the_safe_output_within_command_timeout
             if procs[name].poll() is None:
                 out = rh.stop(procs[name])
                 assert 'Traceback' not in out, f'{name}:\n{out[-2000:]}'
-    if stalls:
-        pytest.xfail('virtual_io (the simulated module, a ROS process) stalled after the '
-                     'controller SIGKILL (Fast DDS shared-memory stall: publish() blocked on a '
-                     'port mutex the killed process held): ' + '; '.join(stalls))

@@ -119,8 +119,10 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
 
         # the module goes away: the bridge reports it, the controller goes safe, nothing crashes
         out = rh.stop(procs.pop('virtual_io'))
-        n_force = len(obs.force)
         assert rh.spin_until(ex, lambda: obs.level('daq_bridge: link') == 2, 10.0), obs.diag
+        # counted from here: samples taken before the module went away may still sit in this
+        # node's reader queue (keep last 5) while this test is not spinning
+        n_force = len(obs.force)
         lvl, msg, vals = obs.diag['daq_bridge: link']
         assert 'link_down' in msg or 'timeout' in msg, msg
         assert int(vals.get('count_link_down', 0)) + int(vals.get('count_timeout', 0)) >= 1

@@ -18,3 +18,4 @@
     fault_channel: "pressure"                 # one of force|pressure|position
     exception_code: 4                         # [-] range 1..11
     diagnostics_period: 1.0                   # [s] range 0.05..60.0 (read only)
+    io_process: true                          # (read only)

@@ -451,6 +451,9 @@ class VirtualModule:
         Non-zero: every request is answered with this Modbus exception.
     wire_break : str
         A quantity whose loop is open (reads as 0 V / 0 mA at the terminals).
+    output_since : float
+        System time (``time.time``) at which the valve output took its present voltage [s]: the
+        module's own record of the instant, whoever reads it later and however late.
     """
 
     def __init__(self, profile: IoProfile, refresh: Callable[[float], dict]):
@@ -472,6 +475,8 @@ class VirtualModule:
         self.requests = 0
         self.exceptions = 0
         self.watchdog_expiries = 0
+        self._volts_noted = self.output_volts
+        self.output_since = time.time()
 
     # ------------------------------------------------------------------ state
     @property
@@ -493,6 +498,14 @@ class VirtualModule:
             self.wd_expired = True
             self.watchdog_expiries += 1
             self.outputs = [0] * len(self.outputs)
+            self._note_output()
+
+    def _note_output(self) -> None:
+        """Stamp :attr:`output_since` when the output's voltage has changed."""
+        v = self.output_volts
+        if v != self._volts_noted:
+            self._volts_noted = v
+            self.output_since = time.time()
 
     def _update_inputs(self) -> None:
         values = self.refresh(self.output_volts)
@@ -513,6 +526,7 @@ class VirtualModule:
                 self.wd_regs.get(wd.time_register, 0) > 0:
             if self.wd_expired:   # communication re-established: the outputs work again
                 self.wd_expired = False
+                self._note_output()
             self.wd_running = True
 
     # ------------------------------------------------------------------ Modbus access
@@ -587,6 +601,7 @@ class VirtualModule:
                     # see the new output integrated back over the time since the last refresh)
                     self.refresh(self.output_volts)
                 self.outputs = new
+            self._note_output()
             return 0
 
     def _refuse(self, fc: int) -> int:

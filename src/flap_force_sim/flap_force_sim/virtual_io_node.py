@@ -16,6 +16,14 @@ and every connection (the link is down until ``fault`` is cleared), ``freeze`` k
 registers at their last values, ``exception`` answers every request with ``exception_code``,
 ``wire_break`` opens the loop of ``fault_channel`` (reads as 0 V / 0 mA at the terminals).
 
+The module, its server and its physics run in a child process of their own (``io_process``,
+default true; :mod:`flap_force_sim.virtual_cell`), as a real module runs apart from the cell
+computer: a ROS process can stall for a second inside ``publish()`` (RELIABILITY.md, "The SIGKILL
+stall"), and the module must go on answering, stepping its plant and running its fieldbus
+watchdog meanwhile. This node then only holds the parameters and publishes the child's status
+snapshots (every 10 ms) on ``/diagnostics``; ``output_since`` there is the module's own system-time
+record of when its output took its present voltage.
+
 With their defaults, ``virtual_io``, ``daq_bridge`` and ``controller`` started without arguments
 run together as a cell.
 """
@@ -31,13 +39,12 @@ from flap_force_common import ros as rc
 from flap_force_common.params import ParamSpec
 
 from . import daq
-from .modbus_io import VirtualModule, VirtualServer
-from .params import PlantParams
-from .plant import PneumaticPlant
+from .virtual_cell import FAULT_CHOICES, CellProcess, VirtualCell
 
 __all__ = ['VirtualIoNode', 'SPECS', 'main', 'FAULT_CHOICES']
 
-FAULT_CHOICES = ('none', 'drop', 'freeze', 'exception', 'wire_break')
+#: Parameters handed to the module at run time.
+SETTINGS = ('latency', 'jitter', 'fault', 'fault_channel', 'exception_code')
 
 SPECS = [
     ParamSpec('profile', daq.DEFAULT_PROFILE, 'I/O profile whose module this server behaves '
@@ -68,6 +75,11 @@ SPECS = [
               1, 11),
     ParamSpec('diagnostics_period', 1.0, 'Period of the /diagnostics output.', 's', 0.05, 60.0,
               read_only=True),
+    ParamSpec('io_process', True, 'Run the module (server, physics, fieldbus watchdog) in a '
+              'child process of its own, which goes on answering and zeroes its output on time '
+              'whatever this ROS process does (a DDS publish blocked for a second on a killed '
+              "peer's shared-memory lock stops every thread of this process); false: threads "
+              'of this process.', read_only=True),
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
 
@@ -75,10 +87,17 @@ SPECS_BY_NAME = {s.name: s for s in SPECS}
 class VirtualIoNode(Node):
     """Virtual Modbus TCP I/O module with the pneumatic plant behind it.
 
+    Attributes
+    ----------
+    cell : VirtualCell or CellProcess
+        The module: in this process, or in a child (``io_process``).
+    port : int
+        The port listened on (the bound one with ``port`` 0).
+
     Raises
     ------
     ValueError
-        A bad start-up parameter or profile; OSError when the port cannot be bound.
+        A bad start-up parameter or profile, or a port that cannot be bound.
     """
 
     def __init__(self, **kwargs):
@@ -86,53 +105,27 @@ class VirtualIoNode(Node):
         self.values = rc.declare(self, SPECS)
         v = self.values
         self.profile = daq.load_profile(v['profile'])
-        params = PlantParams(sensor_rate=v['sample_rate'], sensor_noise_rms=v['sensor_noise'])
-        self.plant = PneumaticPlant(params, seed=v['seed'], dt_sim=1e-4)
-        self.plant.reset(gap=0.0)
-        self._last = time.monotonic()
-        self.stats = {'steps': 0, 'overruns': 0, 'dropped_time': 0.0}
-        self.module = VirtualModule(self.profile, self._refresh)
-        self.server = VirtualServer(self.module, v['host'], v['port'], v['latency'], v['jitter'],
-                                    seed=v['seed'])
-        try:
-            self.server.start()
-        except OSError as exc:
-            raise ValueError(f"cannot listen on {v['host']}:{v['port']}: {exc}") from None
+        kw = dict(profile_spec=v['profile'], host=v['host'], port=v['port'],
+                  sample_rate=v['sample_rate'], sensor_noise=v['sensor_noise'], seed=v['seed'],
+                  step_period=v['step_period'], max_catchup=v['max_catchup'],
+                  settings={k: v[k] for k in SETTINGS})
+        self._process = bool(v['io_process'])
+        if self._process:
+            self.cell = CellProcess(**kw)
+            self.cell.start()
+        else:
+            self.cell = VirtualCell(**kw)
+            self.cell.start()
+            self.create_timer(v['step_period'], self.cell.tick)
+        self.port = self.cell.port
+        where = f'child process {self.cell.pid}' if self._process else 'this process'
         self.get_logger().info(f'{self.profile.module} (profile {self.profile.name}) on '
-                               f'{v["host"]}:{self.server.port}')
-        self._apply_fault()
+                               f'{v["host"]}:{self.port} ({where})')
+        self._warn_fault()
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
-        self.create_timer(v['step_period'], self._tick)
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
-
-    # ------------------------------------------------------------------ physics
-    def _refresh(self, volts: float) -> dict:
-        """Advance the plant to now holding ``volts``; the sensors' values (module lock held)."""
-        now = time.monotonic()
-        dt = now - self._last
-        if dt > 1e-6:
-            cap = self.values['max_catchup']
-            if dt > cap:
-                self.stats['overruns'] += 1
-                self.stats['dropped_time'] += dt - cap
-                dt = cap
-            self.plant.step(volts, dt)
-            self.stats['steps'] += 1
-            self._last = now
-            m = self.plant.sample()   # the module's inputs read now
-        else:
-            m = self.plant.measure()
-        return {'force': float(m.force[0]), 'pressure': float(m.pressure[0]),
-                'position': float(m.position[0])}
-
-    def _tick(self):
-        mod = self.module
-        with mod.lock:
-            mod.check_watchdog()
-            if time.monotonic() - self._last >= self.values['step_period']:
-                self._refresh(mod.output_volts)
 
     # ------------------------------------------------------------------ parameters
     def _on_set(self, params):
@@ -142,40 +135,40 @@ class VirtualIoNode(Node):
     def _post_set(self, params):
         changed, _ = rc.changed_values(SPECS_BY_NAME, params)
         self.values.update(changed)
-        self.server.latency = self.values['latency']
-        self.server.jitter = self.values['jitter']
-        self._apply_fault()
+        self.cell.apply({k: self.values[k] for k in SETTINGS})
+        self._warn_fault()
 
-    def _apply_fault(self):
+    def _warn_fault(self):
         f = self.values['fault']
-        mod = self.module
-        with mod.lock:
-            mod.freeze = f == 'freeze'
-            mod.exception_code = self.values['exception_code'] if f == 'exception' else 0
-            mod.wire_break = self.values['fault_channel'] if f == 'wire_break' else ''
-        self.server.set_link(f != 'drop')
         if f != 'none':
             self.get_logger().warning(f'injected fault: {f}')
 
     # ------------------------------------------------------------------ diagnostics
+    def snapshot(self) -> dict:
+        """Return the module's state: its child's latest snapshot, or one taken now."""
+        return dict(self.cell.status) if self._process else self.cell.snapshot()
+
     def publish_diagnostics(self):
         """Publish the module's status on ``/diagnostics`` now."""
-        mod = self.module
+        snap = self.snapshot()
         f = self.values['fault']
         level = rc.OK if f == 'none' else rc.WARN
-        msg = (f'{self.profile.module} on {self.values["host"]}:{self.server.port}'
+        msg = (f'{self.profile.module} on {self.values["host"]}:{self.port}'
                + ('' if f == 'none' else f'; injected fault {f}'))
-        if mod.wd_expired:
+        if snap.get('watchdog_expired'):
             level, msg = rc.WARN, msg + '; watchdog expired: outputs at zero'
+        age = time.monotonic() - snap.get('taken', time.monotonic())
+        if self._process:
+            if self.cell.stopped.is_set():
+                level, msg = rc.ERROR, msg + '; the module process has ended'
+            elif self.cell.errors:
+                level, msg = rc.ERROR, msg + '; ' + self.cell.errors[-1]
+        values = {k: snap[k] for k in snap if k not in ('taken', 'port', 'fault')}
+        if 'output_since' in values:   # system time: to the microsecond, not 6 digits
+            values['output_since'] = f'{values["output_since"]:.6f}'
         st = rc.status(f'{self.get_name()}: module', level, msg, hardware_id=self.profile.name,
-                       values={'fault': f, 'listening': self.server.listening,
-                               'requests': mod.requests, 'exceptions': mod.exceptions,
-                               'watchdog_running': mod.wd_running,
-                               'watchdog_expired': mod.wd_expired,
-                               'watchdog_expiries': mod.watchdog_expiries,
-                               'output_voltage': mod.output_volts,
-                               'force': float(self.plant.true_force[0]),
-                               'plant_time': self.plant.time, **self.stats})
+                       values={'fault': f, 'io_process': self._process, **values,
+                               'status_age': age})
         try:
             self.pub_diag.publish(rc.diagnostic_array(self, [st]))
         except Exception:  # noqa: BLE001 - shutdown race
@@ -183,8 +176,11 @@ class VirtualIoNode(Node):
                 raise
 
     def close(self):
-        """Stop the server (the link drops; a bridge then reports it)."""
-        self.server.stop()
+        """Stop the module (the link drops; a bridge then reports it)."""
+        if self._process:
+            self.cell.stop()
+        else:
+            self.cell.close()
 
 
 def main(args=None):
