@@ -129,3 +129,17 @@ def test_params_file(tmp_path):
 ])
 def test_applied_fault_names_why_the_valve_is_safe(state, command_fault, expected):
     assert applied_fault(state, command_fault) == expected
+
+
+@pytest.mark.parametrize('gap, stamp_age, stale', [
+    (0.001, 5.0, False),        # a normal tick: the arrival-time watchdog rules
+    (0.099, 5.0, False),        # late, but within command_timeout
+    (1.0, 0.002, False),        # held up, and the controller went on sending meanwhile
+    (1.0, 0.1, False),          # the newest command exactly command_timeout old: still valid
+    (1.0, 0.5, True),           # held up, and the newest command is from before the pause
+    (1.0, math.nan, True),      # no usable stamp: unknown is stale
+    (3.0, 3.0, True),
+])
+def test_stale_after_pause(gap, stamp_age, stale):
+    from flap_force_sim.plant_sim_core import stale_after_pause
+    assert stale_after_pause(gap, stamp_age, 0.1) is stale

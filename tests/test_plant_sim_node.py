@@ -188,7 +188,12 @@ def test_watchdog_applies_safe_state_and_resumes(harness_100ms):
     # 0.5 s margin (one late tick on a loaded 2-core machine)
     latency = h.node.timeout_at - h.node._last_cmd_wall
     assert 0.1 <= latency < 0.1 + 0.5, latency
-    print(f'watchdog tripped {latency * 1e3:.0f} ms after the last command arrived')
+    # the plant time the last command acted for: the wall time up to the tick that tripped, less
+    # what a late tick's catch-up dropped
+    held = h.node.held_plant_time
+    assert 0.0 < held <= latency + 0.002, (held, latency)
+    print(f'watchdog tripped {latency * 1e3:.0f} ms after the last command arrived; the command '
+          f'acted for {held * 1e3:.1f} ms of plant time')
 
     def said_so():
         return any(s.level == b'\x02' and 'command timeout' in s.message
@@ -202,6 +207,32 @@ def test_watchdog_applies_safe_state_and_resumes(harness_100ms):
     n = len(h.diag)
     assert h.spin_until(lambda: len(h.diag) > n and h.statuses('valve')[-1].level == b'\x00', 5)
     assert h.node.stats['timeouts'] >= 1
+
+
+def test_a_paused_process_pauses_the_simulated_valve_with_it(harness_100ms):
+    """A process held up for 1 s pauses the ticks and the plant together.
+
+    (What a Fast DDS publish blocked on a dead peer's lock does: RELIABILITY.md "The SIGKILL
+    stall".) The watchdog trips late by the wall clock, but the last command acts for no more plant
+    time than before the pause, and the catch-up after it is integrated with the safe voltage.
+    """
+    h = harness_100ms
+    h.voltage = 8.0
+    assert h.spin_until(lambda: h.node.valve_state == 'active', 5)
+    assert h.run_plant(0.2)
+    h.voltage = None
+    t_pause = time.monotonic()
+    since_cmd = t_pause - h.node._last_cmd_wall
+    time.sleep(1.0)                                   # nothing of this process runs
+    assert h.spin_until(lambda: h.node.valve_state == 'timeout', 10)
+    latency = h.node.timeout_at - h.node._last_cmd_wall
+    held = h.node.held_plant_time
+    print(f'paused 1 s: watchdog tripped {latency:.3f} s after the last command by the wall '
+          f'clock; the command acted for {held * 1e3:.1f} ms of plant time '
+          f'({since_cmd * 1e3:.1f} ms of wall time passed between it and the pause)')
+    assert latency >= 1.0
+    assert held <= since_cmd + 0.002, (held, since_cmd)
+    assert h.node.stats['overruns'] >= 1
 
 
 def test_valve_applied_tells_what_the_valve_got_and_from_when(harness):

@@ -193,6 +193,21 @@ def catch_up(dt: float, period: float, max_catchup: float, stats: dict) -> float
     return dt
 
 
+def stale_after_pause(gap: float, stamp_age: float, command_timeout: float) -> bool:
+    """Whether a tick that ends a pause must time the held command out.
+
+    While this process is held up (a tick ``gap`` [s] since the previous one longer than
+    ``command_timeout`` [s]: the machine starved it, or a DDS publish blocked on a dead peer's
+    lock), the commands sent meanwhile wait in the subscription's queue and are taken when it
+    resumes: their arrival times then say nothing about when they were sent, and a controller
+    that died during the pause would look alive for one more ``command_timeout``. The newest
+    command's header stamp does say it: ``stamp_age`` [s] on the node's clock. Stale (True) when
+    the pause outlasted the watchdog and the newest command is older than ``command_timeout`` by
+    its stamp (NaN: unknown, stale); after a normal tick (False) the arrival-time watchdog rules.
+    """
+    return gap > command_timeout and not stamp_age <= command_timeout
+
+
 def valve_command(voltage: float, safe_state: bool, fault: str, u_safe: float):
     """Apply the valve-command rules: ``(voltage [V], valve state, fault text)`` of a command.
 

@@ -126,7 +126,13 @@ class PlantSimNode(Node):
         self._cmd_safe = True
         self._cmd_fault = ''
         self._last_cmd_wall = None
+        self._last_cmd_plant = 0.0     # plant time when the last command arrived [s]
+        self._last_cmd_stamp = math.nan   # its header stamp [s, the node's clock]
         self.timeout_at = None         # steady-clock time the watchdog last tripped [s]
+        #: Plant time the last command was integrated for before the watchdog tripped [s]: what
+        #: the simulated valve held, whatever the wall clock did (a stalled process pauses the
+        #: simulation with it: the ticks, and the plant, stop together).
+        self.held_plant_time = math.nan
         self.valve_state = 'waiting'   # waiting | active | commanded_safe | bad_command | timeout
         # runtime inputs from topics
         self._setpoint_curv = None     # [m] from force_setpoint
@@ -261,6 +267,8 @@ class PlantSimNode(Node):
     # ------------------------------------------------------------------------------ inputs
     def _on_command(self, msg: ValveCommand):
         self._last_cmd_wall = time.monotonic()
+        self._last_cmd_plant = self.plant.time
+        self._last_cmd_stamp = rc.stamp_to_sec(msg.header.stamp)
         self.stats['commands'] += 1
         was = self.valve_state
         self._u_cmd, self.valve_state, self._cmd_fault = core.valve_command(
@@ -303,6 +311,7 @@ class PlantSimNode(Node):
             return response
         self._clear_stats()
         self.faults.offset = 0.0
+        self._last_cmd_plant = self.plant.time
         self._last_wall = time.monotonic()
         self._wall0 = self._last_wall
         self._plant_t0 = self.plant.time
@@ -330,22 +339,34 @@ class PlantSimNode(Node):
 
     def _tick(self):
         now = time.monotonic()
-        stamp = self.get_clock().now().to_msg()   # the instant the plant is advanced to
+        t_ros = self.get_clock().now()
+        stamp = t_ros.to_msg()   # the instant the plant is advanced to
         st = self.stats
-        dt = core.catch_up(now - self._last_wall, self.period, self.values['max_catchup'], st)
+        gap = now - self._last_wall
+        dt = core.catch_up(gap, self.period, self.values['max_catchup'], st)
         self._last_wall = now
         self._win_ticks += 1
-        # watchdog
-        if (self._last_cmd_wall is not None and self.valve_state != 'timeout'
-                and now - self._last_cmd_wall > self.values['command_timeout']):
-            self.valve_state = 'timeout'
-            self._u_cmd = self.u_safe
-            self.timeout_at = now
-            st['timeouts'] += 1
-            self.get_logger().warning(
-                f'no valve_command for {now - self._last_cmd_wall:.3f} s > command_timeout '
-                f'{self.values["command_timeout"]} s: valve in safe state (0 V, exhaust)')
-            self.publish_diagnostics()
+        # watchdog: by the last command's arrival; after a pause of this process by its stamp
+        timeout = self.values['command_timeout']
+        if self._last_cmd_wall is not None and self.valve_state != 'timeout':
+            age = now - self._last_cmd_wall
+            paused = (self.valve_state == 'active' and core.stale_after_pause(
+                gap, t_ros.nanoseconds * 1e-9 - self._last_cmd_stamp, timeout))
+            if age > timeout or paused:
+                self.valve_state = 'timeout'
+                self._u_cmd = self.u_safe
+                self.timeout_at = now
+                # checked before this tick steps the plant: the last command acted up to now
+                self.held_plant_time = self.plant.time - self._last_cmd_plant
+                st['timeouts'] += 1
+                why = (f'no valve_command for {age:.3f} s > command_timeout {timeout} s' if not
+                       paused or age > timeout else
+                       f'this process was held up for {gap:.3f} s > command_timeout {timeout} s '
+                       f'and the newest valve_command is older than that by its stamp')
+                self.get_logger().warning(
+                    f'{why}: valve in safe state (0 V, exhaust); the last command acted for '
+                    f'{self.held_plant_time:.4f} s of plant time')
+                self.publish_diagnostics()
         if dt > 0.0:
             self.faults.advance(dt)
             self.plant.step(self.faults.voltage(self._u_cmd), dt)
@@ -412,6 +433,7 @@ class PlantSimNode(Node):
                          values={'state': state, 'voltage': u, 'command_age': age,
                                  'injected_faults': ', '.join(injected),
                                  'command_timeout': self.values['command_timeout'],
+                                 'held_plant_time': self.held_plant_time,
                                  'commands': self.stats['commands'],
                                  'timeouts': self.stats['timeouts'],
                                  'bad_commands': self.stats['bad_commands']})
