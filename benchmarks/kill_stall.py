@@ -114,7 +114,8 @@ class Observer:
             self.diag.append((t, s.name, s.message, vals))
             if s.name == 'virtual_io: module':
                 self.module.append((t, time.time(), float(vals['output_voltage']),
-                                    int(vals['watchdog_expiries'])))
+                                    int(vals['watchdog_expiries']),
+                                    float(vals.get('output_since', 'nan'))))
 
     def setpoint(self, force):
         self.sp_pub.publish(ros_helpers.flat_setpoint(self.node, force))
@@ -290,6 +291,8 @@ def one_run(rep, args, domain_id, env, logdir, ctx):
                   and d[3].get('state') == 'timeout']
             res['safe'] = (to[0][0] - last_cmd) if to else float('nan')
             res['command_age'] = float(to[0][3]['command_age']) if to else float('nan')
+            # what the simulated valve held on the simulation's clock (plant time)
+            res['held'] = float(to[0][3].get('held_plant_time', 'nan')) if to else float('nan')
         else:
             last_force = max((f[0] for f in ob.force if f[0] <= t_kill + 0.5), default=np.nan)
             safe = [c for c in ob.cmd if c[0] > last_force and c[2]]
@@ -357,6 +360,8 @@ def one_bridge_run(rep, args, domain_id, env, logdir, ctx):
         res['safe'] = (safe[0][0] - last_cmd) if safe else float('nan')
         zero = [m for m in ob.module if m[0] > last_cmd and m[2] == 0.0]
         res['output_zero'] = (zero[0][0] - last_cmd) if zero else float('nan')
+        # the module's own record of when its output went to 0 V (virtual_io's output_since)
+        res['output_zero_at'] = (zero[-1][4] - last_cmd) if zero else float('nan')
         before = [m for m in ob.module if m[0] <= last_cmd]
         res['expiries'] = (zero[0][3] - before[-1][3]) if zero and before else -1
         res['dumps'] = [(name, d) for name, ds in dumps.items() for d in ds]
@@ -378,7 +383,9 @@ def report_bridge(res):
             f'safe write {1e3 * res["safe"]:7.1f} ms after '
             f'the last command; virtual_io: largest report gap {1e3 * res["module_gap"]:6.1f} ms '
             f'at kill{res["module_gap_at"]:+.3f} s, output 0 V reported '
-            f'{1e3 * res["output_zero"]:7.1f} ms after it, watchdog expiries {res["expiries"]}; '
+            f'{1e3 * res["output_zero"]:7.1f} ms after it (0 V since '
+            f'{1e3 * res["output_zero_at"]:7.1f} ms by the module), watchdog expiries '
+            f'{res["expiries"]}; '
             f'alive {res["alive"]}')
 
 
@@ -386,7 +393,8 @@ def report(res, survivor, dumping):
     if 'error' in res:
         return f'{res["rep"]:>3}  {res["error"]}'
     own = ', '.join(f'{k} {v:g}' for k, v in res['own'].items())
-    extra = (f', command_age {res["command_age"]:.3f} s' if 'command_age' in res else '')
+    extra = (f', command_age {res["command_age"]:.3f} s, held {1e3 * res["held"]:.1f} ms of '
+             f'plant time' if 'command_age' in res else '')
     at = res['gap_at'] - res['t_kill']
     line = (f'{res["rep"]:>3}  gap {1e3 * res["gap"]:7.1f} ms at kill{at:+.3f} s'
             f' ({res["n"]} msgs)  own: {own}  safe {1e3 * res["safe"]:7.1f} ms{extra}'
@@ -463,7 +471,8 @@ def main(argv=None) -> int:
     ok = [r for r in results if 'error' not in r]
     if ok and args.cell == 'bridge':
         for key, what in (('safe', "the bridge's safe write"),
-                          ('output_zero', 'output 0 V reported by the module')):
+                          ('output_zero', 'output 0 V reported by the module'),
+                          ('output_zero_at', "output 0 V by the module's own record")):
             v = np.array([r[key] for r in ok]) * 1e3
             print(f'{what} after the last command [ms] over {len(ok)} kills: min '
                   f'{np.nanmin(v):.1f}, median {np.nanmedian(v):.1f}, max {np.nanmax(v):.1f}; '
@@ -476,6 +485,10 @@ def main(argv=None) -> int:
               f'{int(np.sum(gaps > 300))}')
         print(f'safe state after the kill [ms]: min {np.nanmin(safe):.1f}, median '
               f'{np.nanmedian(safe):.1f}, max {np.nanmax(safe):.1f}')
+        if 'held' in ok[0]:
+            held = np.array([r['held'] for r in ok]) * 1e3
+            print(f'plant time the last command acted for [ms]: min {np.nanmin(held):.1f}, '
+                  f'median {np.nanmedian(held):.1f}, max {np.nanmax(held):.1f}')
         for k in ok[0]['own']:
             v = np.array([r['own'][k] for r in ok])
             print(f'survivor own {k}: {", ".join(f"{x:g}" for x in v)}')

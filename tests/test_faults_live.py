@@ -323,8 +323,11 @@ def test_node_kills_and_restarts(loop):
     # benchmarks/kill_stall.py). Its ticks and its plant stop together, so the watchdog reports
     # late by the wall clock but the simulated valve held the command no longer; the tick that ends
     # the pause judges the command by its stamp (plant_sim_core.stale_after_pause).
+    # The bound: command_timeout plus the tick interval the last command arrived in (the plant
+    # integrates that whole interval with it, a zero-order hold on the ticks; at most max_catchup,
+    # 0.05 s). Measured 100.0-102.8 ms, and 1.0 ms when the process was held up at the kill.
     held = float(d[4]['held_plant_time'])
-    assert 0.0 <= held <= command_timeout + 0.005, d
+    assert 0.0 <= held <= command_timeout + 0.05, d
     rep[-1] += f'; the last command acted for {1000 * held:.1f} ms of plant time'
     if delay >= command_timeout + 0.3:
         overruns = int(timing[-1][4]['overruns']) if timing else 0
