@@ -384,6 +384,70 @@ def test_setpoint_curvature_and_joint_state_tilt(harness):
     np.testing.assert_allclose(h.node.plant.tilt_angle[0], math.pi / 2)
 
 
+def test_path_file_gives_the_contact_the_paths_curvature_over_its_patch(ros_context):
+    """With path_file the contact takes the path's curvature at force_setpoint.arc_length.
+
+    Over the Hertz patch (``contact_patch`` hertz, the default) while pressed on the surface,
+    at a point with ``contact_patch`` point; the message's own radius is not used. A malformed
+    path file is refused at start naming its line.
+    """
+    from pathlib import Path
+
+    from flap_force_common.path import PolishPath
+    from flap_force_msgs.msg import ForceSetpoint
+    from flap_force_sim.contact_patch import ContactPatch
+
+    sample = Path(__file__).resolve().parents[1] / 'src/flap_force_control/paths/blade_section.csv'
+    path = PolishPath.from_csv(sample)
+    h = Harness(ros_context, {'path_file': str(sample), 'diagnostics_period': 0.2})
+    try:
+        h.voltage = 7.0                                   # pressed on the surface
+        assert h.run_plant(0.5)
+        d = float(h.node.plant.deformation[0])
+        assert d > 0.0
+        sp = ForceSetpoint()
+        sp.force = 30.0
+        sp.curvature_radius = 1e6                         # ignored with path_file
+        s0 = 30.95                                        # mm, just past the edge (concave)
+        sp.arc_length = s0
+        h.sp_pub.publish(sp)
+        assert h.spin_until(lambda: h.node._patch_half_width > 0.0, 5)
+        r_patch = float(h.node.plant.curvature_radius[0])
+        r_point = path.radius_at(s0 * 1e-3)
+        a = h.node._patch_half_width
+        expected = ContactPatch.from_path(path).radius(s0 * 1e-3, a)
+        print(f'arc length {s0} mm: point radius {r_point * 1e3:.2f} mm, over the patch '
+              f'(half-width {a * 1e3:.2f} mm) {r_patch * 1e3:.2f} mm')
+        assert 0.1e-3 < a < 5e-3
+        np.testing.assert_allclose(r_patch, expected, rtol=0.05)
+        assert r_point < 0.0 < r_patch     # concave at the point, the nose within the patch
+        assert h.spin_until(lambda: any(s.name.endswith('contact') and any(
+            k.key == 'contact_patch' and k.value == 'hertz' for k in s.values)
+            for s in h.statuses('contact')), 5)
+        assert h.set_params(contact_patch='point')[0].successful
+        sp.arc_length = s0 + 0.001
+        h.sp_pub.publish(sp)
+        assert h.spin_until(lambda: h.node._patch_half_width == 0.0, 5)
+        assert h.spin_until(lambda: abs(h.node.plant.curvature_radius[0] - r_point)
+                            < 0.02 * abs(r_point), 5), h.node.plant.curvature_radius
+        bad = h.set_params(contact_patch='area')[0]
+        assert not bad.successful and 'contact_patch' in bad.reason
+    finally:
+        h.close()
+
+
+def test_a_malformed_path_file_is_refused_at_start(ros_context, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from flap_force_sim.plant_sim_node import PlantSimNode
+
+    bad = tmp_path / 'bad.csv'
+    bad.write_text('x,y,z\n0,0,0\n1,0,zero\n')
+    with pytest.raises(ValueError, match='bad.csv:3: non-numeric'):
+        PlantSimNode(context=ros_context, parameter_overrides=[Parameter('path_file',
+                                                                          value=str(bad))])
+
+
 def test_reset_service_returns_plant_to_rest(harness):
     from std_srvs.srv import Trigger
 

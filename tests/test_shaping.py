@@ -163,11 +163,14 @@ def test_harness_path_run_reports_tracking_and_process_error_apart():
 def test_harness_path_run_goes_through_the_nodes_supervisor():
     """At 2x the wheel bounces off the leading edge: the supervisor counts it and re-approaches.
 
+    With the point contact (the contact's stiffness jumps at the edge's inflection); over the
+    Hertz patch (the default) the wheel does not bounce there.
+
     As the controller node does (live at 2x: 0-1 contact losses per run). Without a supervisor
     the law keeps pushing through the bounce and nothing is counted.
     """
-    sup = simulate_path('afsmc', feed_override=2.0)
-    raw = simulate_path('afsmc', feed_override=2.0, supervisor=False)
+    sup = simulate_path('afsmc', feed_override=2.0, contact_patch='point')
+    raw = simulate_path('afsmc', feed_override=2.0, supervisor=False, contact_patch='point')
     assert sup.contact_losses >= 1 and sup.safe_state_events == 0
     assert raw.contact_losses is None and sup.summary()['contact_losses'] == sup.contact_losses
     # the re-approach holds the approach force, then joins the rising flank: measured RMS 1.12 N,
@@ -175,8 +178,8 @@ def test_harness_path_run_goes_through_the_nodes_supervisor():
     # here (live: 12.1-13.6 / 99-100 N).
     assert sup.summary()['max_abs_error'] < 40.0 and sup.summary()['rms_error'] < 3.0
     # a loop that never loses contact on the path sees the same figures either way
-    a = simulate_path('afsmc', feed_override=1.0)
-    b = simulate_path('afsmc', feed_override=1.0, supervisor=False)
+    a = simulate_path('afsmc', feed_override=1.0, contact_patch='point')
+    b = simulate_path('afsmc', feed_override=1.0, supervisor=False, contact_patch='point')
     assert a.contact_losses == 0
     np.testing.assert_allclose(a.summary()['rms_error'], b.summary()['rms_error'], rtol=0.05)
     with pytest.raises(ValueError, match='ramp_rate'):
@@ -228,3 +231,21 @@ def test_the_horizon_bounds_the_anticipation(horizon):
     assert done == pytest.approx(1.5 - horizon + 0.2, abs=1.5e-3)   # late by 0.2 s - horizon
     with pytest.raises(ValueError, match='horizon'):
         shape_preview(target, DT, lim, horizon=-1.0)
+
+
+@pytest.mark.parametrize('feed', [1.0, 2.0])
+def test_over_the_contact_patch_afsmc_meets_the_path_goal_with_the_filter(feed):
+    """Issue 13's path goal (RMS <= 0.3 N, max <= 5 N, no safe-state event, at 1x and 2x).
+
+    Met over the Hertz contact patch with ``shaping filter`` (measured: 0.139 / 1.31 N at 1x,
+    0.151 / 1.23 N at 2x, no contact loss); with the point contact the same run gives
+    0.405 / 17.8 N and 1.18 / 32.1 N (docs/controllers.md, "Along the blade path").
+    """
+    res = simulate_path('afsmc', feed_override=feed, setpoint_values={'shaping': 'filter'})
+    s = res.summary()
+    print(f"{feed:g}x: RMS {s['rms_error']:.3f} N, max {s['max_abs_error']:.2f} N, "
+          f"contact losses {s['contact_losses']}")
+    assert s['rms_error'] <= 0.3 and s['max_abs_error'] <= 5.0
+    assert s['safe_state_events'] == 0 and s['contact_losses'] == 0
+    with pytest.raises(ValueError, match='contact_patch'):
+        simulate_path('afsmc', contact_patch='area')

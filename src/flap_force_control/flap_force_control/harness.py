@@ -443,6 +443,7 @@ def simulate_path(
     rate_filter: RateFilterConfig | Mapping | None = None,
     backend: str = 'auto',
     supervisor: Any = True,
+    contact_patch: str = 'hertz',
 ) -> PathRunResult:
     """Run a controller along a path as the cell demo does, without ROS.
 
@@ -454,7 +455,10 @@ def simulate_path(
     (:func:`~flap_force_control.supervisor.held_setpoint`), as the controller node does. Each
     message's curvature radius is applied to the plant's contact
     (``PneumaticPlant.set_curvature_radius``), as ``plant_sim`` does with
-    ``follow_setpoint_curvature``. The plant starts touching at the path's first setpoint;
+    ``follow_setpoint_curvature``; with ``contact_patch`` ``'hertz'`` the radius is instead the
+    path's curvature averaged over the contact's Hertz patch at the message's arc length
+    (:func:`flap_force_sim.contact_patch.patch_radius`), as ``plant_sim`` does with its
+    ``path_file``. The plant starts touching at the path's first setpoint;
     the path starts after ``start_delay`` and the run ends at the path end.
 
     The controller node's supervisor (:class:`~flap_force_control.supervisor.Supervisor`) sits
@@ -491,11 +495,15 @@ def simulate_path(
         :class:`~flap_force_control.supervisor.SupervisorConfig` or a mapping of its fields;
         False: none, the law tracks the held setpoint directly and ``safe_state_events``
         counts where the force checks would have tripped.
+    contact_patch : {'hertz', 'point'}
+        The curvature the plant's contact takes: the path's curvature over the Hertz patch (the
+        default, as ``run_demo`` runs plant_sim), or the message's radius at the contact point.
 
     Returns
     -------
     PathRunResult
     """
+    from flap_force_sim.contact_patch import PATCH_CHOICES, ContactPatch, patch_radius
     from flap_force_sim.plant import numba_available
 
     from .controllers import config_class
@@ -511,6 +519,9 @@ def simulate_path(
 
     if name not in CONTROLLER_NAMES:
         raise ValueError(f'unknown controller {name!r}')
+    if contact_patch not in PATCH_CHOICES:
+        raise ValueError(f'contact_patch must be one of {", ".join(PATCH_CHOICES)}, got '
+                         f'{contact_patch!r}')
     values = {s.name: s.default for s in SPECS}
     values.update(mode='path', feed_override=float(feed_override), start_delay=float(start_delay))
     values.update(setpoint_values or {})
@@ -546,6 +557,9 @@ def simulate_path(
     k = 0
     events, tripped = 0, False
     ps = b.path_setpoint
+    patch = ContactPatch.from_path(ps.path) if contact_patch == 'hertz' else None
+    model = plant.contact_models[0]
+    half_width = 0.0
     while True:
         tk = k * dt
         if tk >= t_next - 1e-12:
@@ -553,8 +567,12 @@ def simulate_path(
             msg = (float(sample.force), float(sample.force_rate), float(sample.force_accel))
             t_msg = tk
             t_next += period
-            r_new = float(sample.curvature_radius_mm)
-            r_new = math.inf if math.isinf(r_new) else r_new * 1e-3
+            if patch is None:
+                r_new = float(sample.curvature_radius_mm)
+                r_new = math.inf if math.isinf(r_new) else r_new * 1e-3
+            else:
+                r_new, half_width = patch_radius(patch, runner.s, model,
+                                                 float(plant.deformation[0]), half_width)
             if r_new != radius:
                 try:
                     plant.set_curvature_radius(r_new)

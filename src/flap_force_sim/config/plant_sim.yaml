@@ -26,6 +26,8 @@
     curvature_radius: .inf                    # [mm]
     initial_gap: 0.0                          # [m] range 0.0..0.05
     follow_setpoint_curvature: true
+    path_file: ""                             # (read only)
+    contact_patch: "hertz"                    # one of point|hertz
     tilt_from_joint_states: false
     tilt_joint: "A"
     tilt_joint_offset: 90.0                   # [deg] range -360.0..360.0

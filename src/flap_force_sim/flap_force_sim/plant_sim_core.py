@@ -16,6 +16,7 @@ import math
 
 from flap_force_common.params import ParamSpec, config_from_values
 
+from .contact_patch import PATCH_CHOICES
 from .params import PlantParams
 
 __all__ = ['SPECS', 'SPECS_BY_NAME', 'PHYSICAL', 'SETTER_PARAMS', 'REBUILD_PARAMS',
@@ -76,7 +77,18 @@ SPECS = [
     ParamSpec('initial_gap', 0.0, 'Distance of the wheel from the surface at start-up and after '
               'reset (0: touching with zero force).', 'm', 0.0, 0.05),
     ParamSpec('follow_setpoint_curvature', True, 'Take the curvature radius at the contact '
-              'from force_setpoint.curvature_radius (stands in for the blade geometry).'),
+              'from force_setpoint.curvature_radius (stands in for the blade geometry), or, with '
+              'path_file, from that path at force_setpoint.arc_length.'),
+    ParamSpec('path_file', '', 'CNC path file (CSV, as the setpoint generator reads it) whose '
+              'curvature the contact takes at force_setpoint.arc_length while '
+              'follow_setpoint_curvature is true, as set by contact_patch; give the file the '
+              'setpoint generator runs. Empty: the radius of force_setpoint at a point.',
+              read_only=True),
+    ParamSpec('contact_patch', 'hertz', "With path_file: 'hertz' averages the path's curvature "
+              "over the contact's Hertz patch (half-width sqrt(R_bg d) at the present "
+              "interference, weighted by the Hertz pressure), as a wheel pressing on the patch "
+              "feels it; 'point' takes the path's curvature at the contact point.",
+              choices=PATCH_CHOICES),
     ParamSpec('tilt_from_joint_states', False, 'Take the tilt from the A-axis joint of '
               'joint_states instead of the tilt_angle parameter.'),
     ParamSpec('tilt_joint', 'A', 'Name of the A-axis joint in joint_states (position in rad).'),

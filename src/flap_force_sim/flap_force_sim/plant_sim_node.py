@@ -60,6 +60,7 @@ from flap_force_common import ros as rc
 from flap_force_msgs.msg import ForceSetpoint, ValveCommand
 
 from . import plant_sim_core as core
+from .contact_patch import ContactPatch, patch_radius
 from .params import PlantParams
 from .plant import PneumaticPlant
 from .plant_sim_core import SPECS, SPECS_BY_NAME, specs_for
@@ -139,6 +140,11 @@ class PlantSimNode(Node):
         self._joint_tilt = None        # [rad] from joint_states, offset applied
         self._curv_m = self.params.curvature_radius
         self._tilt_rad = self.params.tilt_angle
+        self._patch = None             # the path's curvature, with path_file
+        self._patch_half_width = 0.0   # half-width of the last patch averaged over [m]
+        if self.values['path_file']:
+            from flap_force_common.path import PolishPath
+            self._patch = ContactPatch.from_path(PolishPath.from_csv(self.values['path_file']))
         self._input_warning = ''
         self._clear_stats()
 
@@ -279,6 +285,24 @@ class PlantSimNode(Node):
                 self.publish_diagnostics()
 
     def _on_setpoint(self, msg: ForceSetpoint):
+        if self._patch is not None:
+            s_mm = msg.arc_length
+            if not math.isfinite(s_mm):
+                self._input_warning = f'force_setpoint.arc_length {s_mm!r} mm ignored'
+                self.get_logger().warning(self._input_warning, throttle_duration_sec=5.0)
+                return
+            if self.values['contact_patch'] == 'hertz':
+                radius, self._patch_half_width = patch_radius(
+                    self._patch, s_mm * 1e-3, self.plant.contact_models[0],
+                    float(self.plant.deformation[0]), self._patch_half_width)
+            else:
+                radius = self.plant.contact_models[0].clip_radius(
+                    self._patch.radius(s_mm * 1e-3, 0.0))
+                self._patch_half_width = 0.0
+            self._setpoint_curv = float(radius)
+            if self.values['follow_setpoint_curvature']:
+                self._apply_curvature()
+            return
         r_mm = msg.curvature_radius
         if math.isnan(r_mm) or r_mm == 0.0:
             self._input_warning = (f'force_setpoint.curvature_radius {r_mm!r} mm ignored '
@@ -478,6 +502,9 @@ class PlantSimNode(Node):
                          hardware_id=self.get_namespace(),
                          values={'state': state, 'deformation': d, 'contact_force': force,
                                  'curvature_radius_mm': self._curv_m * 1e3,
+                                 'contact_patch': (self.values['contact_patch']
+                                                   if self._patch is not None else 'message'),
+                                 'patch_half_width_mm': self._patch_half_width * 1e3,
                                  'tilt_angle_deg': math.degrees(self._tilt_rad),
                                  'supply_pressure': float(self.params.p_supply),
                                  'wear': float(self.plant.wear[0]),

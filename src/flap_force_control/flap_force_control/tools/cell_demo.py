@@ -95,6 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help='give up after this many seconds (default %(default)s)')
     p.add_argument('--domain-id', type=int, default=None,
                    help='ROS domain id (default: one derived from the process id)')
+    p.add_argument('--contact-patch', default='hertz', choices=('hertz', 'point'),
+                   help="plant_sim's contact along the path: hertz = the path's curvature "
+                   "averaged over the wheel's Hertz contact patch (plant_sim gets the path file); "
+                   "point = the setpoint's curvature radius at the contact point (default "
+                   '%(default)s)')
     p.add_argument('--io', default='sim', choices=('sim', 'virtual'),
                    help='plant side: sim = plant_sim; virtual = daq_bridge over Modbus TCP to '
                         'virtual_io on loopback (default %(default)s)')
@@ -243,7 +248,10 @@ def main(argv=None) -> int:
     path_file = Path(args.path).resolve() if args.path else share / 'paths' / 'blade_section.csv'
     node_args = {
         'recorder': ['-p', f'output:={out / "bag"}'],
-        'plant_sim': [],
+        # the contact feels the path's curvature over its patch (plant_sim_core: path_file,
+        # contact_patch), or the setpoint's radius at a point
+        'plant_sim': (['-p', f'path_file:={path_file}', '-p', 'contact_patch:=hertz']
+                      if args.contact_patch == 'hertz' else []),
         'metrics': [],
         'controller': [] if args.controller else ['-p', 'controller_type:=afsmc'],
         # start_delay: the path's first force is held for a while before the path moves, so the
@@ -427,6 +435,7 @@ def main(argv=None) -> int:
         'controller': law,
         'params_files': {n: [str(f) for f in fs] for n, fs in params_files.items()},
         'path': str(path_file),
+        'contact_patch': args.contact_patch if args.io == 'sim' else None,
         'duration_s': m.duration_s,
         'samples': m.samples,
         'mean_abs_error': m.mean_abs_error,

@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=('filter', 'preview'), help='setpoint shaping (default %(default)s)')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
                    help='setpoint-generator parameter, e.g. shaping_margin=0.5 (repeatable)')
+    p.add_argument('--contact-patch', nargs='+', default=['hertz'], choices=('hertz', 'point'),
+                   help="the plant's contact: the curvature at the contact point or averaged over "
+                   'the Hertz patch, as plant_sim with path_file (default %(default)s)')
     p.add_argument('--seed', type=int, default=0, help='sensor-noise seed (default %(default)s)')
     p.add_argument('--json', default='', help='write the rows to this JSON file')
     return p
@@ -56,28 +59,36 @@ def _parse_params(items) -> dict:
     return out
 
 
-def run_study(controllers, feeds, shapings, params=None, seed=0, progress=None) -> list:
-    """Return one summary dict per (controller, feed, shaping) (``PathRunResult.summary``)."""
+def run_study(controllers, feeds, shapings, params=None, seed=0, progress=None,
+              patches=('hertz',)) -> list:
+    """Return one summary dict per (patch, controller, feed, shaping).
+
+    Each is ``PathRunResult.summary`` with ``contact_patch`` and ``wall_s`` added.
+    """
     from flap_force_control.harness import simulate_path
 
     rows = []
-    for name in controllers:
-        for feed in feeds:
-            for shaping in shapings:
-                t0 = time.perf_counter()
-                res = simulate_path(name, feed_override=feed, seed=seed,
-                                    setpoint_values={**(params or {}), 'shaping': shaping})
-                row = res.summary()
-                row['wall_s'] = time.perf_counter() - t0
-                rows.append(row)
-                if progress:
-                    progress(row)
+    for patch in patches:
+        for name in controllers:
+            for feed in feeds:
+                for shaping in shapings:
+                    t0 = time.perf_counter()
+                    res = simulate_path(name, feed_override=feed, seed=seed,
+                                        setpoint_values={**(params or {}), 'shaping': shaping},
+                                        contact_patch=patch)
+                    row = res.summary()
+                    row['contact_patch'] = patch
+                    row['wall_s'] = time.perf_counter() - t0
+                    rows.append(row)
+                    if progress:
+                        progress(row)
     return rows
 
 
 def _fmt(row) -> str:
     pe = row['process_error']
-    return (f"| {row['controller']} | {row['feed_override']:g} | {row['shaping']} | "
+    return (f"| {row['contact_patch']} | {row['controller']} | {row['feed_override']:g} | "
+            f"{row['shaping']} | "
             f"{row['rms_error']:.3f} | {row['max_abs_error']:.2f} | {pe['rms']:.2f} | "
             f"{pe['max']:.1f} | {row['safe_state_events']} | {row['contact_losses']} | "
             f"{row['feed_override_needed']:.3g} |")
@@ -94,11 +105,12 @@ def main(argv=None) -> int:
                              f'{", ".join(CONTROLLER_NAMES)}')
         if not all(math.isfinite(f) and f > 0 for f in args.feeds):
             raise ValueError(f'feed overrides must be finite and > 0, got {args.feeds}')
-        print('| controller | feed | shaping | RMS e [N] | max e [N] | process RMS [N] | '
+        print('| contact | controller | feed | shaping | RMS e [N] | max e [N] | process RMS [N] | '
               'process max [N] | safe-state events | contact losses | feed override needed |')
-        print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
+        print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
         rows = run_study(args.controllers, args.feeds, args.shaping, params, args.seed,
-                         progress=lambda r: print(_fmt(r), flush=True))
+                         progress=lambda r: print(_fmt(r), flush=True),
+                         patches=args.contact_patch)
     except ValueError as exc:
         print(f'path_study: {exc}', file=sys.stderr)
         return 2
