@@ -18,13 +18,14 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['completed'] is True
     assert summary['samples'] > 1000
-    # Stated bound for a 4x feed on a shared 2-core machine: 0.94-0.99 N in 3 runs (the 1x demo
-    # gives about 0.3 N); a process stalled by other load for a second costs a few N; a broken
-    # loop gives tens of N. At 4x the wheel bounces off the leading edge once (a contact loss,
-    # re-approached softly): when the ramp after it joined the setpoint at ramp_rate alone, on
-    # the edge's 10 -> 127 N flank, this run gave 3.9-5.1 N (max 97 N); the ramp now moves with
-    # the setpoint.
+    # Stated bound for a 4x feed on a shared 2-core machine: 0.70 N (2026-12-21, plant_sim's
+    # contact over its Hertz patch along the path, no contact loss; the 1x demo gives about
+    # 0.3 N); a process stalled by other load for a second costs a few N; a broken loop gives
+    # tens of N. With the point contact (--contact-patch point) the wheel bounces off the leading
+    # edge once at 4x (re-approached softly): 0.94-0.99 N in 3 runs, and 3.9-5.1 N (max 97 N)
+    # when the ramp after the bounce joined the setpoint at ramp_rate alone.
     assert summary['mean_abs_error'] < 5.0, summary
+    assert summary['contact_patch'] == 'hertz', summary
     assert isinstance(summary['contact_losses'], int), summary   # read from /diagnostics
     # apart from the tracking error: the process error against the unshaped process target over
     # the path proper (the setpoint lags the leading edge's jumps: several N RMS, more than the

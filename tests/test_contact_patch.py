@@ -92,3 +92,15 @@ def test_the_sample_leading_edge_changes_over_millimetres_not_a_point():
     print(f'half-width {a * 1e3:.2f} mm at 10 N on a 5 mm radius; largest curvature change per '
           f'0.01 mm: point {step_point:.1f} 1/m, patch {step_patch:.1f} 1/m')
     assert step_patch < 0.2 * step_point
+
+
+@pytest.mark.parametrize('d, r', [(3e-4, 5e-3), (6e-4, -26e-3), (1e-4, math.inf), (2e-4, -9e-3),
+                                  (5e-4, 0.5e-3)])
+def test_the_scalar_forms_agree_with_the_contact_model(d, r):
+    """patch_radius's own arithmetic is the model's contact_radius and clip_radius."""
+    model = ContactModel()
+    p = ContactPatch(S, np.full_like(S, 0.0 if math.isinf(r) else 1.0 / r))
+    got, a = patch_radius(p, 0.01, model, d, iterations=60)
+    want_r = float(model.clip_radius(r))
+    assert got == pytest.approx(want_r, rel=1e-9) if math.isfinite(want_r) else math.isinf(got)
+    assert a == pytest.approx(float(model.contact_radius(d, want_r)), rel=1e-9)

@@ -29,6 +29,9 @@ __all__ = ['ContactPatch', 'patch_radius', 'PATCH_CHOICES']
 
 #: Values of plant_sim's ``contact_patch``: the curvature at the contact point, or over the patch.
 PATCH_CHOICES = ('point', 'hertz')
+#: Concave radii are clipped to at least this multiple of the wheel radius
+#: (:meth:`flap_force_sim.contact.ContactModel.clip_radius`'s default).
+CONCAVE_RATIO = 1.25
 
 
 class ContactPatch:
@@ -96,8 +99,8 @@ class ContactPatch:
         s = min(max(float(s), self.s[0]), self.s[-1])
         if not a > 0.0:
             return float(np.interp(s, self.s, self.kappa))
-        x = np.clip(s + a * self._u, self.s[0], self.s[-1])
-        return float(np.dot(self._w, np.interp(x, self.s, self.kappa)))
+        # np.interp holds the end values outside the grid: the path clipped at its ends
+        return float(np.dot(self._w, np.interp(s + a * self._u, self.s, self.kappa)))
 
     def radius(self, s: float, a: float) -> float:
         """Signed radius felt [m]: > 0 convex, < 0 concave, ``inf`` flat (``flat_radius``)."""
@@ -135,11 +138,19 @@ def patch_radius(patch: ContactPatch, s: float, model, deformation: float,
     tuple of float
         The radius, clipped to what the contact model takes (``clip_radius``), and ``a``.
     """
+    # scalar forms of model.clip_radius (default ratio) and model.contact_radius: the numpy
+    # ones cost 60 % of the call (cProfile); tests/test_contact_patch.py checks they agree
+    r_b = float(model.params.R_wheel)
+    lim = CONCAVE_RATIO * r_b
+
+    def clip(r):
+        return -lim if r < 0.0 and -r < lim else r
+
     d = max(float(deformation), 0.0)
     if d == 0.0:
-        return float(model.clip_radius(patch.radius(s, 0.0))), 0.0
+        return clip(patch.radius(s, 0.0)), 0.0
     a = max(float(half_width), 0.0)
     for _ in range(int(iterations)):
-        r = float(model.clip_radius(patch.radius(s, a)))
-        a = 0.5 * (a + float(model.contact_radius(d, r)))
-    return float(model.clip_radius(patch.radius(s, a))), a
+        r = clip(patch.radius(s, a))
+        a = 0.5 * (a + math.sqrt(d / (1.0 / r_b + 1.0 / r)))    # 1/inf = 0
+    return clip(patch.radius(s, a)), a
