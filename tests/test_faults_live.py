@@ -330,11 +330,15 @@ def test_node_kills_and_restarts(loop):
     assert 0.0 <= held <= command_timeout + 0.05, d
     rep[-1] += f'; the last command acted for {1000 * held:.1f} ms of plant time'
     if delay >= command_timeout + 0.3:
+        # A late report: plant_sim held up (an overrun: Fast DDS SHM transport, publish() blocked
+        # on a port mutex the killed peer held), or its trip report not seen by this test's node
+        # while plant_sim ran on (seen in kill_stall: the next periodic report was the first one
+        # received, 1.7 s after the kill, held_plant_time 100 ms). Either way the valve's figure
+        # is held_plant_time, asserted above.
         overruns = int(timing[-1][4]['overruns']) if timing else 0
-        assert overruns > 0, (delay, d)    # held up: a pause of the simulation, counted
-        rep.append(f'plant_sim was held up after the controller SIGKILL (an overrun: Fast DDS SHM '
-                   f'transport, publish() blocked on a port mutex the killed peer held): its '
-                   f'report came {1000 * delay:.0f} ms after the last command by the wall clock')
+        rep.append(f'late report after the controller SIGKILL: {1000 * delay:.0f} ms after the '
+                   f'last command by the wall clock, plant_sim overruns {overruns} (the '
+                   f'simulated valve held the command {1000 * held:.1f} ms of plant time)')
     assert lp.procs['plant_sim'].poll() is None
     lp.start('controller')
     ok, t = lp.wait_tracking(30.0)

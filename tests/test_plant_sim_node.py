@@ -225,13 +225,17 @@ def test_a_paused_process_pauses_the_simulated_valve_with_it(harness_100ms):
     since_cmd = t_pause - h.node._last_cmd_wall
     time.sleep(1.0)                                   # nothing of this process runs
     assert h.spin_until(lambda: h.node.valve_state == 'timeout', 10)
-    latency = h.node.timeout_at - h.node._last_cmd_wall
+    # from the peer's last send: a command it sent before the pause may be taken from the queue
+    # after it (seen under load), and it is judged by its stamp then
+    latency = h.node.timeout_at - h.last_sent
     held = h.node.held_plant_time
     print(f'paused 1 s: watchdog tripped {latency:.3f} s after the last command by the wall '
           f'clock; the command acted for {held * 1e3:.1f} ms of plant time '
           f'({since_cmd * 1e3:.1f} ms of wall time passed between it and the pause)')
     assert latency >= 1.0
-    assert held <= since_cmd + 0.002, (held, since_cmd)
+    # (+ the tick interval the command arrived in, which the plant integrates with it; before the
+    # stamp check a command queued before the pause held the valve 148 ms of plant time here)
+    assert held <= since_cmd + 0.02, (held, since_cmd)
     assert h.node.stats['overruns'] >= 1
 
 
