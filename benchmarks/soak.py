@@ -8,7 +8,7 @@ seconds samples
 - RSS [MB] (``VmRSS`` of /proc/<pid>/status) and CPU [% of one core over the interval]
   (/proc/<pid>/stat) of each process,
 - the controller's latency p99 [ms], late commands and overruns (its /diagnostics),
-- plant_sim's late ticks and overruns (its /diagnostics),
+- plant_sim's late ticks and overruns, and its valve watchdog's trips (its /diagnostics),
 - the tracking: mean |e| of the engaged ``controller_state`` samples over the interval [N].
 
 Prints a table per sample and a verdict: a process's memory growth from the first sample (after
@@ -153,6 +153,8 @@ def main(argv=None) -> int:
             row['overruns'] = fl.get('overruns', '?')
             row['plant_late'] = tm.get('late_ticks', '?')
             row['plant_overruns'] = tm.get('overruns', '?')
+            # plant_sim's valve watchdog trips (a false one would be a safe blip in the loop)
+            row['plant_timeouts'] = diag.get('plant_sim: valve', {}).get('timeouts', '?')
             row['bag'] = dir_mb(tmp)
             row['mae'] = err[0] / err[1] if err[1] else float('nan')
             row['mae_n'] = err[1]
@@ -230,7 +232,8 @@ def main(argv=None) -> int:
     print(f'# controller latency p99 {first["p99"]} -> {last["p99"]} ms; late commands '
           f'{first["late"]} -> {last["late"]}, overruns {first["overruns"]} -> {last["overruns"]}; '
           f'plant late ticks {first["plant_late"]} -> {last["plant_late"]}, overruns '
-          f'{first["plant_overruns"]} -> {last["plant_overruns"]}; 1-min load '
+          f'{first["plant_overruns"]} -> {last["plant_overruns"]}, valve watchdog trips '
+          f'{first["plant_timeouts"]} -> {last["plant_timeouts"]}; 1-min load '
           f'{os.getloadavg()[0]:.2f} at end')
     print(f'# verdict: {"PASS" if ok else "FAIL"}')
     return 0 if ok else 1
