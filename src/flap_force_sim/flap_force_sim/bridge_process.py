@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-import queue
 import signal
 import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
+
+from .child_process import read_until_stopped, stop_child
 
 __all__ = ['LoopProcess', 'COMMAND_STATES']
 
@@ -193,14 +194,7 @@ class LoopProcess:
 
     def stop(self, timeout: float = 3.0) -> None:
         """Stop the child (it writes the safe output once and closes the link) and the reader."""
-        self._stop.set()
-        if self._proc.pid is not None:
-            self._proc.join(timeout)
-            if self._proc.is_alive():
-                self._proc.kill()
-                self._proc.join(1.0)
-        if self._reader is not None:
-            self._reader.join(timeout)
+        stop_child(self._proc, self._stop, self._reader, timeout)
 
     def take_delivery_max(self) -> float:
         """Return :attr:`delivery_max` [s] and start a new window."""
@@ -215,31 +209,23 @@ class LoopProcess:
         self.link.connected = snap['connected']
         self.link.current = snap['backoff']
 
-    def _read(self) -> None:
+    def _handle(self, msg: tuple) -> None:
         from .daq import Decoded
 
-        while True:
-            try:
-                msg = self._out.get(timeout=0.2)
-            except queue.Empty:
-                if not self._proc.is_alive():
-                    break
-                continue
-            except (EOFError, OSError):
-                break
-            kind = msg[0]
-            if kind == 'sample':
-                (_, stamp, values, faults, self.written_volts, self.written_fault,
-                 self.written_state, sent) = msg
-                delay = time.monotonic() - sent
-                if delay > self.delivery_max:
-                    self.delivery_max = delay
-                self.on_sample(stamp, Decoded(values, faults))
-            elif kind == 'fault':
-                self._status(msg[3])
-                self.on_fault(msg[1], msg[2])
-            elif kind == 'status':
-                self._status(msg[1])
-            elif kind == 'stopped':
-                break
+        kind = msg[0]
+        if kind == 'sample':
+            (_, stamp, values, faults, self.written_volts, self.written_fault,
+             self.written_state, sent) = msg
+            delay = time.monotonic() - sent
+            if delay > self.delivery_max:
+                self.delivery_max = delay
+            self.on_sample(stamp, Decoded(values, faults))
+        elif kind == 'fault':
+            self._status(msg[3])
+            self.on_fault(msg[1], msg[2])
+        elif kind == 'status':
+            self._status(msg[1])
+
+    def _read(self) -> None:
+        read_until_stopped(self._out, self._proc, self._handle)
         self.stopped.set()

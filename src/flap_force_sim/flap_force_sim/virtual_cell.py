@@ -26,6 +26,7 @@ import threading
 import time
 
 from . import daq
+from .child_process import read_until_stopped, stop_child
 from .modbus_io import VirtualModule, VirtualServer
 from .params import PlantParams
 from .plant import PneumaticPlant
@@ -296,30 +297,15 @@ class CellProcess:
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the child (it closes its server) and the reader."""
-        self._stop.set()
-        if self._proc.pid is not None:
-            self._proc.join(timeout)
-            if self._proc.is_alive():
-                self._proc.kill()
-                self._proc.join(1.0)
-        if self._reader is not None:
-            self._reader.join(timeout)
+        stop_child(self._proc, self._stop, self._reader, timeout)
         self.stopped.set()
 
+    def _handle(self, msg: tuple) -> None:
+        if msg[0] == 'status':
+            self.status = msg[1]
+        elif msg[0] == 'error':
+            self.errors.append(msg[1])
+
     def _read(self) -> None:
-        while True:
-            try:
-                msg = self._out.get(timeout=0.2)
-            except queue.Empty:
-                if not self._proc.is_alive():
-                    break
-                continue
-            except (EOFError, OSError):
-                break
-            if msg[0] == 'status':
-                self.status = msg[1]
-            elif msg[0] == 'error':
-                self.errors.append(msg[1])
-            elif msg[0] == 'stopped':
-                break
+        read_until_stopped(self._out, self._proc, self._handle)
         self.stopped.set()
