@@ -5,9 +5,11 @@ domain id of its own, so concurrent tests (or other users of this machine) canno
 """
 from __future__ import annotations
 
+import ctypes
 import itertools
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -100,6 +102,29 @@ def stop(proc: subprocess.Popen, sig: int = 2, timeout: float = 10.0) -> str:
             proc.wait(timeout=5)
     out = proc.stdout.read() if proc.stdout else ''
     return out or ''
+
+
+PR_CAPBSET_DROP, CAP_SYS_NICE = 24, 23
+
+
+def drop_sys_nice():
+    """Drop CAP_SYS_NICE from the bounding set (a ``preexec_fn``).
+
+    The program exec'd then has no CAP_SYS_NICE (root's capabilities are the bounding set), so
+    SCHED_FIFO is refused to it as to a user without an rtprio limit.
+    """
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), 'prctl(PR_CAPBSET_DROP, CAP_SYS_NICE)')
+
+
+def fifo_allowed() -> bool:
+    """Tell whether a child process of this one may take SCHED_FIFO (root, or an rtprio limit)."""
+    if not hasattr(os, 'sched_setscheduler'):
+        return False
+    code = ('import os\ntry:\n    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))\n'
+            'except PermissionError:\n    raise SystemExit(1)\n')
+    return subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
 def make_context(domain_id: int):

@@ -129,6 +129,25 @@ ERROR = DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
 
 
+def apply_rt_priority(node, priority: int, what: str = 'this process'):
+    """Put ``what`` (every thread of this process) under ``SCHED_FIFO`` ``priority``; log it.
+
+    :func:`flap_force_common.realtime.set_realtime`; a refusal is logged as a warning with its
+    reason and the node runs on time-shared. Returns the
+    :class:`~flap_force_common.realtime.Scheduling` (for ``/diagnostics``).
+    """
+    from .realtime import set_realtime
+
+    sched = set_realtime(int(priority))
+    log = node.get_logger()
+    if sched.refused:
+        log.warning(f'real-time scheduling of {what} refused, running time-shared: '
+                    f'{sched.reason}')
+    elif priority:
+        log.info(f'real-time scheduling of {what}: {sched}')
+    return sched
+
+
 def stamp_to_sec(stamp) -> float:
     """``builtin_interfaces/Time`` to seconds."""
     return stamp.sec + stamp.nanosec * 1e-9

@@ -15,6 +15,7 @@
     tare_samples: 200                         # [-] range 1..100000
     frame_id: "tool_contact"                  # (read only)
     setpoint_hold_max: 0.02                   # [s] range 0.0..1.0
+    rt_priority: 0                            # [-] range 0..98 (read only)
     watchdog_timeout: 0.05                    # [s] range 0.001..10.0
     force_limit: 200.0                        # [N] range 1.0..5000.0
     force_min: -20.0                          # [N] range -5000.0..0.0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 from flap_force_common.params import ParamSpec
+from flap_force_common.realtime import rt_priority_spec
 from flap_force_control.controllers import (
     CONTROLLER_NAMES,
     ADRCConfig,
@@ -24,6 +25,8 @@ from flap_force_control.controllers import (
 from flap_force_control.supervisor import TRIGGERS, LoopConfig, SupervisorConfig
 
 __all__ = ['CONFIGS', 'default_nominal', 'groups', 'specs']
+
+_RT = rt_priority_spec("the controller's process (every thread)")
 
 
 #: Configuration class of each parameter group (``loop``: the general parameters without a prefix).
@@ -73,6 +76,7 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('frame_id', 'frame_id of the published messages.', read_only=True),
         S('setpoint_hold_max', 'Longest time the latest setpoint is carried forward with its '
           'rate and acceleration (between setpoint messages).', 's', 0.0, 1.0),
+        S('rt_priority', _RT.description, _RT.unit, _RT.min, _RT.max, read_only=True),
     ], 'supervisor': [
         S('watchdog_timeout', 'Largest age of the latest force sample before the safe state.', 's',
           0.001, 10.0),

@@ -68,6 +68,7 @@ from math import isfinite
 from typing import Any, NamedTuple
 
 from flap_force_common.config import ConfigMixin
+from flap_force_common.realtime import check_priority
 
 __all__ = ['DT_MAX_PERIODS', 'DT_MIN_PERIODS', 'ENGAGED_MODES', 'FAULTS', 'GRAVITY', 'MODES',
            'STAMP_FAULTS', 'TRIGGERS', 'LoopConfig', 'LoopStep', 'SupervisorConfig',
@@ -201,6 +202,9 @@ class LoopConfig(ConfigMixin):
         ``frame_id`` of the published messages.
     setpoint_hold_max : float
         Longest time the latest setpoint is carried forward with its derivatives [s].
+    rt_priority : int
+        ``SCHED_FIFO`` priority of the node's process (0: time-shared;
+        :mod:`flap_force_common.realtime`) [-].
     """
 
     controller_type: str = 'afsmc'
@@ -214,6 +218,7 @@ class LoopConfig(ConfigMixin):
     tare_samples: int = 200          # [-]
     frame_id: str = 'tool_contact'
     setpoint_hold_max: float = 0.02  # [s]
+    rt_priority: int = 0             # [-]
 
     _prefix_reason = False
 
@@ -228,6 +233,9 @@ class LoopConfig(ConfigMixin):
         if isinstance(self.tare_samples, bool) or not isinstance(self.tare_samples, int) \
                 or self.tare_samples < 1:
             return f'tare_samples must be an integer >= 1, got {self.tare_samples!r}'
+        reason = check_priority(self.rt_priority)
+        if reason:
+            return reason
         for name in ('safe_voltage', 'tilt_angle', 'tool_mass', 'setpoint_hold_max'):
             v = getattr(self, name)
             if not math.isfinite(v) or (name in ('tool_mass', 'setpoint_hold_max') and v < 0):

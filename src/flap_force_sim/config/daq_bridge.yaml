@@ -16,3 +16,4 @@
     frame_id: "tool_contact"                  # (read only)
     diagnostics_period: 1.0                   # [s] range 0.05..60.0 (read only)
     io_process: true                          # (read only)
+    rt_priority: 0                            # [-] range 0..98 (read only)

@@ -34,3 +34,4 @@
     fault_valve_stuck: false
     fault_leak_factor: 1.0                    # [-] range 1.0..100.0
     fault_sensor_offset_rate: 0.0             # [N/s] range -1000.0..1000.0
+    rt_priority: 0                            # [-] range 0..98 (read only)

@@ -54,14 +54,20 @@ def _snapshot(loop, link) -> dict:
 
 
 def _child(profile_spec, host, port, io_timeout, rate, loop_kwargs, cmd, timeout, u_safe, stop,
-           out) -> None:
+           out, rt_priority=0) -> None:
     """Run the loop until ``stop`` is set or the parent dies; then write safe once and close."""
     # the ROS process decides when this one stops: a terminal's or launch's SIGINT/SIGTERM to the
     # process group goes to the parent, which stops this child through ``stop``
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    from flap_force_common.realtime import set_realtime
+
     from . import daq
     from .modbus_io import BridgeLoop, ModbusLink
+
+    # before the loop's thread starts, which inherits the policy
+    sched = set_realtime(int(rt_priority))
+    out.put(('scheduling', str(sched), sched.reason))
 
     profile = daq.load_profile(profile_spec)
     link = ModbusLink(profile, host, port, io_timeout)
@@ -124,12 +130,15 @@ class LoopProcess:
         As for BridgeLoop; called from a reader thread of this process.
     backoff_initial, backoff_max, stale_after : float
         As for BridgeLoop [s]; stamps are ``time.time_ns`` (the system clock).
+    rt_priority : int
+        ``SCHED_FIFO`` priority of the child (0: time-shared;
+        :func:`flap_force_common.realtime.set_realtime`), reported in :attr:`scheduling`.
     """
 
     def __init__(self, profile_spec: str, host: str, port: int, io_timeout: float, rate: float,
                  command_timeout: float, u_safe: float, on_sample: Callable,
                  on_fault: Callable, backoff_initial: float = 0.05, backoff_max: float = 2.0,
-                 stale_after: float = 0.25):
+                 stale_after: float = 0.25, rt_priority: int = 0):
         ctx = mp.get_context('spawn')    # never fork a process that runs DDS threads
         # voltage [V], arrival [s monotonic], have (0/1), state (index in COMMAND_STATES)
         self._cmd = ctx.Array('d', [u_safe, 0.0, 0.0, 0.0])
@@ -141,7 +150,8 @@ class LoopProcess:
         self._proc = ctx.Process(
             target=_child, name='daq_bridge_io', daemon=True,
             args=(profile_spec, host, int(port), float(io_timeout), float(rate), loop_kwargs,
-                  self._cmd, self._timeout, float(u_safe), self._stop, self._out))
+                  self._cmd, self._timeout, float(u_safe), self._stop, self._out,
+                  int(rt_priority)))
         self.on_sample, self.on_fault = on_sample, on_fault
         self.period = 1.0 / float(rate)
         self.stats = {'periods': 0, 'exchanges': 0, 'missed_periods': 0, 'reconnects': 0,
@@ -153,6 +163,9 @@ class LoopProcess:
         self.written_volts = math.nan
         self.written_fault = ''
         self.written_state = 'waiting'   # the child's valve state behind written_volts
+        #: The child's scheduling (:class:`flap_force_common.realtime.Scheduling` as text) and
+        #: the reason a real-time priority was refused there (``''``: not refused).
+        self.scheduling, self.scheduling_refused = '', ''
         #: Longest time from the child's sample to its hand-over here since the last
         #: :meth:`take_delivery_max` [s] (a late one means this ROS process was held up).
         self.delivery_max = 0.0
@@ -225,6 +238,8 @@ class LoopProcess:
             self.on_fault(msg[1], msg[2])
         elif kind == 'status':
             self._status(msg[1])
+        elif kind == 'scheduling':
+            self.scheduling, self.scheduling_refused = msg[1], msg[2]
 
     def _read(self) -> None:
         read_until_stopped(self._out, self._proc, self._handle)

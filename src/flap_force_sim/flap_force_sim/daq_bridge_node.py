@@ -49,6 +49,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 
 from flap_force_common import ros as rc
 from flap_force_common.params import ParamSpec
+from flap_force_common.realtime import rt_priority_spec
 from flap_force_msgs.msg import ValveCommand
 
 from . import daq
@@ -90,6 +91,7 @@ SPECS = [
               'whatever this ROS process does (a DDS publish blocked for seconds on a killed '
               "peer's shared-memory lock stops every thread of this process); false: a thread "
               'of this process. Stamps then come from the system clock.', read_only=True),
+    rt_priority_spec("this node's process and of its I/O child (every thread of each)"),
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
 
@@ -145,7 +147,7 @@ class DaqBridgeNode(Node):
                 v['profile'], v['host'], v['port'], v['io_timeout'], v['rate'],
                 v['command_timeout'], self.u_safe, self._on_sample, self._on_fault,
                 backoff_initial=v['reconnect_initial'], backoff_max=v['reconnect_max'],
-                stale_after=v['stale_after'])
+                stale_after=v['stale_after'], rt_priority=v['rt_priority'])
             self.link = self.loop.link
         else:
             self.link = ModbusLink(self.profile, v['host'], v['port'], v['io_timeout'])
@@ -157,6 +159,8 @@ class DaqBridgeNode(Node):
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set)
         self.loop.start()
+        # after the loop's thread (io_process false) and the middleware's threads exist
+        self.scheduling = rc.apply_rt_priority(self, v['rt_priority'], 'the ROS side')
 
     def _on_set(self, params):
         changed, reason = rc.changed_values(SPECS_BY_NAME, params)
@@ -320,6 +324,13 @@ class DaqBridgeNode(Node):
         if self.link.connected and math.isfinite(self.sample_rate) and \
                 self.sample_rate < 0.9 * rate:
             level, msg = rc.WARN, msg + ' (below 90 % of the rate)'
+        sched = {'scheduling': str(self.scheduling)}
+        refused = self.scheduling.reason
+        if self._process:
+            sched['io_scheduling'] = self.loop.scheduling
+            refused = refused or self.loop.scheduling_refused
+        if refused:
+            level, msg = rc.WARN, msg + f'; rt_priority {self.values["rt_priority"]} refused'
         return rc.status(f'{self.get_name()}: timing', level, msg, hardware_id=self.profile.name,
                          values={'rate': rate, 'sample_rate': self.sample_rate,
                                  'periods': st['periods'], 'exchanges': st['exchanges'],
@@ -328,7 +339,7 @@ class DaqBridgeNode(Node):
                                  'exchange_max_us': st['rtt_max'] * 1e6,
                                  # child -> this process, longest since the last status [ms]
                                  **({'delivery_max_ms': 1e3 * self.loop.take_delivery_max()}
-                                    if self._process else {})})
+                                    if self._process else {}), **sched})
 
     def publish_diagnostics(self):
         """Publish the link, valve and timing statuses on ``/diagnostics`` now."""

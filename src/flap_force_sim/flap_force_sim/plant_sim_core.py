@@ -15,6 +15,7 @@ import dataclasses
 import math
 
 from flap_force_common.params import ParamSpec, config_from_values
+from flap_force_common.realtime import rt_priority_spec
 
 from .contact_patch import PATCH_CHOICES
 from .params import PlantParams
@@ -102,6 +103,7 @@ SPECS = [
     ParamSpec('fault_sensor_offset_rate', 0.0, 'Fault injection: drift rate of an offset added to '
               'the force samples (0: no drift; setting 0 also clears the drifted offset, as do '
               'reset and a re-zeroed sensor).', 'N/s', -1000.0, 1000.0),
+    rt_priority_spec("the simulator's process (every thread)"),
 ]
 #: The fault-injection parameters (applied by :class:`Faults`, not mapped onto PlantParams).
 FAULT_PARAMS = frozenset({'fault_valve_stuck', 'fault_leak_factor', 'fault_sensor_offset_rate'})

@@ -180,6 +180,7 @@ class PlantSimNode(Node):
         self.timer = self.create_timer(self.period, self._tick)
         self.diag_timer = self.create_timer(self.values['diagnostics_period'],
                                             self.publish_diagnostics)
+        self.scheduling = rc.apply_rt_priority(self, self.values['rt_priority'])
 
     # ------------------------------------------------------------------------------ parameters
     def _on_set(self, params):
@@ -481,13 +482,17 @@ class PlantSimNode(Node):
         elif math.isfinite(self.publish_rate) and self.publish_rate < 0.9 * rate:
             level = rc.WARN
             msg += ' (below 90 % of the sensor rate)'
+        if self.scheduling.refused:
+            level = rc.WARN
+            msg += f'; rt_priority {self.scheduling.requested} refused'
         return rc.status(f'{self.get_name()}: timing', level, msg, hardware_id=self.get_namespace(),
                          values={'sensor_rate': rate, 'publish_rate': self.publish_rate,
                                  'ticks': st['ticks'], 'late_ticks': st['late_ticks'],
                                  'overruns': st['overruns'], 'dropped_time': st['dropped_time'],
                                  'real_time_factor': rtf, 'tick_work_mean_us': mean_work * 1e6,
                                  'tick_work_max_us': self._work_max * 1e6,
-                                 'dt_sim': self.values['dt_sim']})
+                                 'dt_sim': self.values['dt_sim'],
+                                 'scheduling': str(self.scheduling)})
 
     def _contact_status(self):
         d = float(self.plant.deformation[0])

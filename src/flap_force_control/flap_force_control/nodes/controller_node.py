@@ -137,6 +137,8 @@ class ControllerNode(Node):
         self.get_logger().info(f'{self.loop.controller_type}, trigger {self.loop.trigger} at '
                                f'{self.loop.rate:.0f} Hz; valve safe until force and setpoint '
                                'arrive')
+        # last: every thread the node's middleware and executor have made by now takes the policy
+        self.scheduling = rc.apply_rt_priority(self, self.loop.rt_priority)
 
     # configuration ---------------------------------------------------------------------------
     def _configs(self, values) -> dict:
@@ -390,6 +392,9 @@ class ControllerNode(Node):
                 'force' if self._force is None else 'setpoint')
         else:
             level, message = rc.OK, f'{self.loop.controller_type} {sup.mode}'
+        if self.scheduling.refused:
+            level = max(level, rc.WARN)
+            message += f'; rt_priority {self.scheduling.requested} refused'
         counts = sup.stamp_counts
         values = {
             'mode': sup.mode, 'fault': sup.fault, 'controller_type': self.loop.controller_type,
@@ -401,6 +406,7 @@ class ControllerNode(Node):
             'stamp_fault': sup.stamp_detail,
             'wrong_frame_samples': self._wrong_frame, 'wrong_frame_seen': self._wrong_frame_seen,
             'tare_offset_N': self.tare_offset, 'tilt_deg': math.degrees(self.tilt()),
+            'scheduling': str(self.scheduling),
         }
         self.diag_pub.publish(rc.diagnostic_array(self, [
             rc.status(f'{self.get_name()}: force loop', level, message,
