@@ -2,6 +2,10 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import time
+from pathlib import Path
 
 import pytest
 import ros_helpers
@@ -50,24 +54,36 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
 def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     """The hardware-in-the-loop chain along the sample path: controller, daq_bridge, virtual_io.
 
-    Stated bound: along the path at 1x feed the loop through Modbus TCP gave 0.36 N mean |e| with
-    about 410 samples/s carried (the module's 1 ms latency; 2026-12-15, machine load 5-6). Before
-    the AFSMC sigma-modification and the bridge's resync on a late answer it varied from 0.51 to
-    7.5 N; 2 N leaves room for a loaded CI machine and catches that drift coming back (a broken
-    chain gives tens of N). Runs with I/O stalls (each named by the bridge) get the looser 15 N.
+    The loop's processes run at SCHED_FIFO 40 (``--rt-priority``), as the README asks of the cell
+    computer. Why: the module's physics runs on the wall clock whatever the cell computer does, so
+    every scheduling wait along the chain (controller, the bridge's two processes, the module) is
+    loop delay. Time-shared, with one or two CPU-bound processes beside the suite on this 2-core
+    machine, the chain oscillated: 3.4-5.9 N mean |e| (2.4 N on a CI machine); at SCHED_FIFO 50
+    under the same load 0.13-0.50 N (2026-12-22, BENCHMARKS.md "Real-time priority").
+
+    Stated bounds: 2 N with the priority granted (a broken chain gives tens of N); where the machine
+    refuses it (the nodes say so and run time-shared) 8 N, which the time-shared chain under that
+    load still meets. Runs with I/O stalls (each named by the bridge) get the looser 15 N.
     """
     out = tmp_path / 'demo_io'
     proc = ros_helpers.run('flap_force_control', 'cell_demo', domain_id,
                            ['--io', 'virtual', '--out', out, '--domain-id', domain_id,
-                            '--timeout', '120'], timeout=300)
+                            '--timeout', '120', '--rt-priority', '40'], timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['completed'] is True
     assert summary['samples'] > 1000
+    sched = summary['scheduling']
+    assert summary['rt_priority'] == 40
+    assert set(sched) == {'controller', 'daq_bridge', 'daq_bridge io', 'virtual_io'}, sched
+    granted = ros_helpers.fifo_allowed()
+    for node, got in sched.items():
+        assert got.startswith('SCHED_FIFO 40') if granted else 'refused' in got, (node, got)
+    assert 'scheduling' in proc.stdout
     bridge_log = (out / 'daq_bridge.log').read_text()
     stalls = bridge_log.count('timeout: no response within')
     if summary['safe_state_events'] == 0:
-        assert summary['mean_abs_error'] < 2.0, summary
+        assert summary['mean_abs_error'] < (2.0 if granted else 8.0), summary
     else:
         # A starved machine (load 9 on 2 cores seen) stalls virtual_io beyond io_timeout: the
         # bridge names each stall, the controller goes safe and resumes. Then the tracking is
@@ -80,3 +96,34 @@ def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     for log in out.glob('*.log'):
         text = log.read_text()
         assert 'Traceback' not in text and '[FATAL]' not in text, (log.name, text[-2000:])
+
+
+def test_sigterm_stops_the_nodes_and_leaves_a_report(tmp_path, domain_id):
+    """SIGTERM to the main job (a supervisor, systemd, a CI timeout): it stops as Ctrl-C does.
+
+    Before, SIGTERM's default action ended cell_demo at once and left its five nodes running.
+    """
+    out = tmp_path / 'demo'
+    proc = ros_helpers.start('flap_force_control', 'cell_demo', domain_id,
+                             ['--out', str(out), '--domain-id', str(domain_id), '--timeout', '90'])
+    children = Path(f'/proc/{proc.pid}/task/{proc.pid}/children')
+    deadline = time.monotonic() + 60.0
+    kids = []
+    while time.monotonic() < deadline and len(kids) < 5 and proc.poll() is None:
+        time.sleep(0.5)
+        kids = children.read_text().split() if children.exists() else []
+    assert len(kids) >= 5, ros_helpers.stop(proc)[-3000:]
+    time.sleep(3.0)   # the path under way
+    proc.send_signal(signal.SIGTERM)
+    text = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 143, text[-3000:]
+    assert 'interrupted (SIGTERM)' in text, text[-3000:]
+    for pid in map(int, kids):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['completed'] is False and summary['samples'] > 100, summary
+    assert (out / 'bag' / 'metadata.yaml').is_file()
+    for log in out.glob('*.log'):
+        body = log.read_text()
+        assert 'Traceback' not in body and '[FATAL]' not in body, (log.name, body[-2000:])

@@ -15,7 +15,9 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from flap_force_sim import daq
@@ -174,3 +176,59 @@ def test_the_watchdog_expiry_is_stamped_by_the_module():
     finally:
         link.close()
         cell.close()
+
+
+SAMPLE_PATH = (Path(__file__).resolve().parents[1]
+               / 'src/flap_force_control/paths/blade_section.csv')
+
+
+@pytest.mark.parametrize('mode', ['hertz', 'point'])
+def test_the_contact_takes_the_paths_curvature_at_the_arc_length(mode):
+    """As plant_sim with path_file: the radius felt at s, over the Hertz patch or at the point."""
+    from flap_force_common.path import PolishPath
+    from flap_force_sim.contact_patch import ContactPatch, patch_radius
+
+    cell = VirtualCell(**_kwargs(), path_file=str(SAMPLE_PATH), contact_patch=mode)
+    patch = ContactPatch.from_path(PolishPath.from_csv(SAMPLE_PATH))
+    model = cell.plant.contact_models[0]
+    r0 = float(cell.plant.curvature_radius[0])
+    cell.plant.step(6.0, 0.3)                      # pressed on: an interference, a patch
+    d = float(cell.plant.deformation[0])
+    assert d > 0.0
+    s = 0.5 * patch.length
+    cell.set_arc_length(s)
+    want = (patch_radius(patch, s, model, d)[0] if mode == 'hertz'
+            else model.clip_radius(patch.radius(s, 0.0)))
+    np.testing.assert_allclose(cell.plant.curvature_radius[0], want, rtol=1e-12)
+    snap = cell.snapshot()
+    assert snap['arc_length_mm'] == pytest.approx(s * 1e3)
+    assert (snap['patch_half_width_mm'] > 0.0) == (mode == 'hertz')
+    assert want != r0
+
+
+def test_without_a_path_the_curvature_stays_and_a_bad_path_names_its_line(tmp_path):
+    cell = VirtualCell(**_kwargs())
+    r0 = float(cell.plant.curvature_radius[0])
+    cell.set_arc_length(0.01)
+    assert float(cell.plant.curvature_radius[0]) == r0
+    bad = tmp_path / 'bad.csv'
+    lines = SAMPLE_PATH.read_text().splitlines()
+    lines[10] = '28.75,-1.10,forty,0.30,-0.95,0.0,150.0'
+    bad.write_text('\n'.join(lines) + '\n')
+    with pytest.raises(ValueError, match='bad.csv:11'):
+        VirtualCell(**_kwargs(), path_file=str(bad))
+    with pytest.raises(ValueError, match='contact_patch'):
+        VirtualCell(**_kwargs(), path_file=str(SAMPLE_PATH), contact_patch='disc')
+
+
+def test_the_child_follows_the_arc_length_it_is_handed():
+    cell = CellProcess(**_kwargs(), path_file=str(SAMPLE_PATH))
+    cell.start()
+    try:
+        r0 = cell.status['curvature_radius_mm']
+        cell.set_arc_length(0.004)
+        assert _wait(lambda: cell.status.get('arc_length_mm') == pytest.approx(4.0), 2.0), \
+            cell.status
+        assert cell.status['curvature_radius_mm'] != r0
+    finally:
+        cell.stop()

@@ -19,3 +19,6 @@
     exception_code: 4                         # [-] range 1..11
     diagnostics_period: 1.0                   # [s] range 0.05..60.0 (read only)
     io_process: true                          # (read only)
+    path_file: ""                             # (read only)
+    contact_patch: "hertz"                    # one of point|hertz (read only)
+    rt_priority: 0                            # [-] range 0..98 (read only)

@@ -27,6 +27,7 @@ import time
 
 from . import daq
 from .child_process import read_until_stopped, stop_child
+from .contact_patch import PATCH_CHOICES, ContactPatch, patch_radius
 from .modbus_io import VirtualModule, VirtualServer
 from .params import PlantParams
 from .plant import PneumaticPlant
@@ -66,16 +67,33 @@ class VirtualCell:
         Run-time settings (:data:`DEFAULT_SETTINGS` keys): ``latency`` and ``jitter`` [s] of the
         responses, ``fault`` (one of :data:`FAULT_CHOICES`), ``fault_channel`` (a quantity of
         :data:`flap_force_sim.daq.QUANTITIES`), ``exception_code`` (1-11).
+    path_file : str
+        CNC path file whose curvature the contact takes at the arc length given by
+        :meth:`set_arc_length`, as plant_sim does with its ``path_file`` (``''``: the plant's
+        fixed curvature radius).
+    contact_patch : str
+        With ``path_file``: ``'hertz'``, the curvature averaged over the contact's Hertz patch
+        (:func:`flap_force_sim.contact_patch.patch_radius`), or ``'point'``.
 
     Raises
     ------
     ValueError
-        A bad profile or setting.
+        A bad profile, setting or path file (the reason names the line), or contact_patch.
     """
 
     def __init__(self, profile_spec: str, host: str, port: int, sample_rate: float,
                  sensor_noise: float, seed: int, step_period: float, max_catchup: float,
-                 settings: dict | None = None):
+                 settings: dict | None = None, path_file: str = '',
+                 contact_patch: str = 'hertz'):
+        if contact_patch not in PATCH_CHOICES:
+            raise ValueError(f'contact_patch {contact_patch!r}: one of {", ".join(PATCH_CHOICES)}')
+        self._patch = None
+        if path_file:
+            from flap_force_common.path import PolishPath
+            self._patch = ContactPatch.from_path(PolishPath.from_csv(path_file))
+        self.contact_patch = contact_patch
+        self._half_width = 0.0     # of the patch last averaged over [m]
+        self._arc = math.nan       # arc length the curvature was last taken at [m]
         self.profile = daq.load_profile(profile_spec)
         self.host = host
         self.step_period = float(step_period)
@@ -84,13 +102,17 @@ class VirtualCell:
         self.plant = PneumaticPlant(params, seed=seed, dt_sim=1e-4)
         self.plant.reset(gap=0.0)
         self._last = time.monotonic()
-        self.stats = {'steps': 0, 'overruns': 0, 'dropped_time': 0.0}
+        self.stats = {'steps': 0, 'overruns': 0, 'dropped_time': 0.0, 'curvature_refused': 0}
         self.module = VirtualModule(self.profile, self._refresh)
         s = dict(DEFAULT_SETTINGS, **(settings or {}))
         self.server = VirtualServer(self.module, host, port, s['latency'], s['jitter'], seed=seed)
         self.settings = {}
         self._check(s)
         self.settings = s
+        #: Scheduling of the process serving it, as text (:mod:`flap_force_common.realtime`).
+        self.scheduling = ''
+        #: Why a real-time priority was refused there (``''``: not refused).
+        self.scheduling_refused = ''
 
     @staticmethod
     def _check(s: dict) -> None:
@@ -145,6 +167,31 @@ class VirtualCell:
         return {'force': float(m.force[0]), 'pressure': float(m.pressure[0]),
                 'position': float(m.position[0])}
 
+    def set_arc_length(self, s: float) -> None:
+        """Put the contact at arc length ``s`` [m] of the path (no-op without ``path_file``).
+
+        The contact then takes the path's curvature there, over its Hertz patch at the present
+        interference with ``contact_patch`` ``'hertz'``; a radius the contact model refuses is
+        counted (``curvature_refused``) and the previous one kept.
+        """
+        if self._patch is None or not math.isfinite(s):
+            return
+        with self.module.lock:
+            self._arc = float(s)
+            if self.contact_patch == 'hertz':
+                radius, self._half_width = patch_radius(
+                    self._patch, self._arc, self.plant.contact_models[0],
+                    float(self.plant.deformation[0]), self._half_width)
+            else:
+                radius = self.plant.contact_models[0].clip_radius(self._patch.radius(self._arc,
+                                                                                     0.0))
+                self._half_width = 0.0
+            if radius != float(self.plant.curvature_radius[0]):
+                try:
+                    self.plant.set_curvature_radius(radius)
+                except ValueError:
+                    self.stats['curvature_refused'] += 1
+
     def tick(self) -> None:
         """Run the module's watchdog, and the physics when no request stepped it for a period."""
         mod = self.module
@@ -180,26 +227,43 @@ class VirtualCell:
                     'output_voltage': float(mod.output_volts),
                     'output_since': float(mod.output_since),
                     'force': float(self.plant.true_force[0]), 'plant_time': self.plant.time,
-                    'fault': self.settings['fault'], 'taken': time.monotonic(), **self.stats}
+                    'fault': self.settings['fault'], 'scheduling': self.scheduling,
+                    'curvature_radius_mm': float(self.plant.curvature_radius[0]) * 1e3,
+                    'patch_half_width_mm': self._half_width * 1e3,
+                    'arc_length_mm': self._arc * 1e3,
+                    'scheduling_refused': self.scheduling_refused,
+                    'taken': time.monotonic(), **self.stats}
 
 
-def _child(cell_kwargs: dict, ctl, out, stop, status_period: float) -> None:
+def _child(cell_kwargs: dict, ctl, out, stop, status_period: float, rt_priority: int = 0,
+           arc=None) -> None:
     """Run a VirtualCell until ``stop`` is set or the parent dies; then close its server."""
     # the ROS process decides when this one stops (launch's and a terminal's SIGINT/SIGTERM go to
     # the whole process group): it stops this child through ``stop``
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    from flap_force_common.realtime import set_realtime
+
     try:
         cell = VirtualCell(**cell_kwargs)
         cell.start()
     except (ValueError, OSError) as exc:
         out.put(('error', str(exc)))
         return
+    # after the plant's set-up (numba's cache load) and with the server's thread running
+    sched = set_realtime(int(rt_priority))
+    cell.scheduling, cell.scheduling_refused = str(sched), sched.reason
     out.put(('status', cell.snapshot()))
     parent = mp.parent_process()
     next_status = time.monotonic() + status_period
+    last_arc = math.nan
     try:
         while not stop.wait(cell.step_period):
+            if arc is not None:
+                a = arc.value
+                if a != last_arc and math.isfinite(a):
+                    cell.set_arc_length(a)
+                    last_arc = a
             cell.tick()
             while True:
                 try:
@@ -229,6 +293,10 @@ class CellProcess:
     ----------
     status_period : float
         Period of the child's snapshots [s].
+    rt_priority : int
+        ``SCHED_FIFO`` priority of the child (0: time-shared;
+        :func:`flap_force_common.realtime.set_realtime`); the snapshots' ``scheduling`` says
+        what it got and ``scheduling_refused`` why a priority was refused.
     **cell_kwargs
         As for :class:`VirtualCell`.
 
@@ -241,15 +309,17 @@ class CellProcess:
         Set once the child has closed its server and ended.
     """
 
-    def __init__(self, status_period: float = STATUS_PERIOD, **cell_kwargs):
+    def __init__(self, status_period: float = STATUS_PERIOD, rt_priority: int = 0,
+                 **cell_kwargs):
         VirtualCell._check(dict(DEFAULT_SETTINGS, **(cell_kwargs.get('settings') or {})))
         ctx = mp.get_context('spawn')    # never fork a process that runs DDS threads
         self._ctl = ctx.Queue()
         self._out = ctx.Queue()
         self._stop = ctx.Event()
+        self._arc = ctx.Value('d', math.nan, lock=False)   # latest arc length [m], one writer
         self._proc = ctx.Process(target=_child, name='virtual_io_cell', daemon=True,
                                  args=(cell_kwargs, self._ctl, self._out, self._stop,
-                                       float(status_period)))
+                                       float(status_period), int(rt_priority), self._arc))
         self.status = {}
         self.errors = []
         self.stopped = threading.Event()
@@ -289,6 +359,10 @@ class CellProcess:
                 break
         self._reader = threading.Thread(target=self._read, name='virtual_io_reader', daemon=True)
         self._reader.start()
+
+    def set_arc_length(self, s: float) -> None:
+        """Hand the contact's arc length [m] to the child (:meth:`VirtualCell.set_arc_length`)."""
+        self._arc.value = float(s)
 
     def apply(self, settings: dict) -> None:
         """Hand run-time settings to the child (checked here first; ValueError if bad)."""

@@ -24,11 +24,18 @@ watchdog meanwhile. This node then only holds the parameters and publishes the c
 snapshots (every 10 ms) on ``/diagnostics``; ``output_since`` there is the module's own system-time
 record of when its output took its present voltage.
 
+With ``path_file`` the simulated contact takes the path's curvature at ``force_setpoint.arc_length``
+(the setpoint generator stands in for the CNC's place along the path), averaged over the Hertz
+contact patch (``contact_patch``), as ``plant_sim`` does; without it the plant's curvature radius
+is fixed. ``rt_priority`` runs the module's process under ``SCHED_FIFO``
+(:mod:`flap_force_common.realtime`).
+
 With their defaults, ``virtual_io``, ``daq_bridge`` and ``controller`` started without arguments
 run together as a cell.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -37,8 +44,11 @@ from rclpy.node import Node
 
 from flap_force_common import ros as rc
 from flap_force_common.params import ParamSpec
+from flap_force_common.realtime import rt_priority_spec
+from flap_force_msgs.msg import ForceSetpoint
 
 from . import daq
+from .contact_patch import PATCH_CHOICES
 from .virtual_cell import FAULT_CHOICES, CellProcess, VirtualCell
 
 __all__ = ['VirtualIoNode', 'SPECS', 'main', 'FAULT_CHOICES']
@@ -80,6 +90,14 @@ SPECS = [
               'whatever this ROS process does (a DDS publish blocked for a second on a killed '
               "peer's shared-memory lock stops every thread of this process); false: threads "
               'of this process.', read_only=True),
+    ParamSpec('path_file', '', 'CNC path file (CSV, as the setpoint generator reads it) whose '
+              'curvature the simulated contact takes at force_setpoint.arc_length, as plant_sim '
+              "does with its path_file (give the generator's file); empty: the plant's fixed "
+              'curvature radius.', read_only=True),
+    ParamSpec('contact_patch', 'hertz', "With path_file: 'hertz' averages the path's curvature "
+              "over the contact's Hertz patch, 'point' takes it at the contact point (as "
+              "plant_sim's contact_patch).", choices=PATCH_CHOICES, read_only=True),
+    rt_priority_spec("the module's process (its child with io_process, else this process)"),
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
 
@@ -108,24 +126,47 @@ class VirtualIoNode(Node):
         kw = dict(profile_spec=v['profile'], host=v['host'], port=v['port'],
                   sample_rate=v['sample_rate'], sensor_noise=v['sensor_noise'], seed=v['seed'],
                   step_period=v['step_period'], max_catchup=v['max_catchup'],
-                  settings={k: v[k] for k in SETTINGS})
+                  settings={k: v[k] for k in SETTINGS}, path_file=v['path_file'],
+                  contact_patch=v['contact_patch'])
         self._process = bool(v['io_process'])
         if self._process:
-            self.cell = CellProcess(**kw)
+            self.cell = CellProcess(rt_priority=v['rt_priority'], **kw)
             self.cell.start()
         else:
             self.cell = VirtualCell(**kw)
             self.cell.start()
             self.create_timer(v['step_period'], self.cell.tick)
+            sched = rc.apply_rt_priority(self, v['rt_priority'])
+            self.cell.scheduling, self.cell.scheduling_refused = str(sched), sched.reason
+        refused = self.snapshot().get('scheduling_refused', '')
+        if refused and self._process:
+            self.get_logger().warning('real-time scheduling of the module process refused, '
+                                      f'running time-shared: {refused}')
+        elif v['rt_priority'] and self._process:
+            self.get_logger().info('real-time scheduling of the module process: '
+                                   f'{self.snapshot().get("scheduling")}')
         self.port = self.cell.port
         where = f'child process {self.cell.pid}' if self._process else 'this process'
         self.get_logger().info(f'{self.profile.module} (profile {self.profile.name}) on '
                                f'{v["host"]}:{self.port} ({where})')
         self._warn_fault()
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', rc.DIAGNOSTICS_QOS)
+        self._input_warning = ''
+        if v['path_file']:
+            # the CNC's place along the path: the setpoint generator's arc length stands in
+            self.create_subscription(ForceSetpoint, 'force_setpoint', self._on_setpoint,
+                                     rc.SETPOINT_QOS)
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
         self.create_timer(v['diagnostics_period'], self.publish_diagnostics)
+
+    def _on_setpoint(self, msg):
+        s_mm = msg.arc_length
+        if not math.isfinite(s_mm):
+            self._input_warning = f'force_setpoint.arc_length {s_mm!r} mm ignored'
+            self.get_logger().warning(self._input_warning, throttle_duration_sec=5.0)
+            return
+        self.cell.set_arc_length(s_mm * 1e-3)
 
     # ------------------------------------------------------------------ parameters
     def _on_set(self, params):
@@ -163,7 +204,13 @@ class VirtualIoNode(Node):
                 level, msg = rc.ERROR, msg + '; the module process has ended'
             elif self.cell.errors:
                 level, msg = rc.ERROR, msg + '; ' + self.cell.errors[-1]
-        values = {k: snap[k] for k in snap if k not in ('taken', 'port', 'fault')}
+        if self._input_warning and level == rc.OK:
+            level, msg = rc.WARN, msg + '; ' + self._input_warning
+        if snap.get('scheduling_refused'):
+            level = rc.WARN if level == rc.OK else level
+            msg += f'; rt_priority {self.values["rt_priority"]} refused'
+        values = {k: snap[k] for k in snap if k not in ('taken', 'port', 'fault',
+                                                       'scheduling_refused')}
         if 'output_since' in values:   # system time: to the microsecond, not 6 digits
             values['output_since'] = f'{values["output_since"]:.6f}'
         st = rc.status(f'{self.get_name()}: module', level, msg, hardware_id=self.profile.name,

@@ -96,10 +96,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--domain-id', type=int, default=None,
                    help='ROS domain id (default: one derived from the process id)')
     p.add_argument('--contact-patch', default='hertz', choices=('hertz', 'point'),
-                   help="plant_sim's contact along the path: hertz = the path's curvature "
-                   "averaged over the wheel's Hertz contact patch (plant_sim gets the path file); "
-                   "point = the setpoint's curvature radius at the contact point (default "
-                   '%(default)s)')
+                   help="the simulated contact along the path (plant_sim's, or virtual_io's "
+                   "with --io virtual): hertz = the path's curvature averaged over the wheel's "
+                   "Hertz contact patch (the node gets the path file); point = the curvature at "
+                   'the contact point (default %(default)s)')
+    p.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                   help='SCHED_FIFO priority (1-98) of the loop: controller, plant_sim or '
+                        "daq_bridge (both of its processes) and virtual_io's module (their "
+                        'rt_priority parameter); setpoint_generator, metrics and recorder stay '
+                        'time-shared. 0: all time-shared. Refused without the right '
+                        '(CAP_SYS_NICE or an rtprio limit), each node says so and runs on '
+                        '(default %(default)s)')
     p.add_argument('--io', default='sim', choices=('sim', 'virtual'),
                    help='plant side: sim = plant_sim; virtual = daq_bridge over Modbus TCP to '
                         'virtual_io on loopback (default %(default)s)')
@@ -184,6 +191,7 @@ class Monitor:
         self.setpoint = None   # the setpoint generator's force, from its /diagnostics [N]
         self.generator = {}    # the setpoint generator's latest /diagnostics values
         self.controller_message = ''
+        self.scheduling = {}   # node (and 'daq_bridge io') -> its scheduling, from /diagnostics
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
 
@@ -195,6 +203,11 @@ class Monitor:
         for st in msg.status:
             values = {kv.key: kv.value for kv in st.values}
             name = st.name
+            node = name.partition(':')[0]
+            if 'scheduling' in values:
+                self.scheduling[node] = values['scheduling']
+            if 'io_scheduling' in values:
+                self.scheduling[node + ' io'] = values['io_scheduling']
             if 'path_complete' in values:
                 self.generator = values
                 self.path_complete = values['path_complete'] == 'true'
@@ -215,6 +228,11 @@ class Monitor:
                 self.metrics = values
 
 
+def _interrupt(signum, frame):
+    """SIGTERM handler: stop the run as SIGINT does (KeyboardInterrupt in the main thread)."""
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def _param_args(node: str, extra: list[str]) -> list[str]:
     out = []
     for item in extra:
@@ -232,6 +250,11 @@ def main(argv=None) -> int:
         params_files = parse_params_files(args.params_files, args.io)
     except ValueError as exc:
         print(f'cell_demo: {exc}', file=sys.stderr)
+        return 2
+    from flap_force_common.realtime import check_priority
+    reason = check_priority(args.rt_priority)
+    if reason:
+        print(f'cell_demo: --rt-priority: {reason}', file=sys.stderr)
         return 2
     law = args.controller or _file_controller(params_files.get('controller', [])) or 'afsmc'
     out = Path(args.out).resolve()
@@ -259,10 +282,14 @@ def main(argv=None) -> int:
         'setpoint_generator': ['-p', 'mode:=path', '-p', f'path_file:={path_file}',
                                '-p', f'feed_override:={args.feed_override}',
                                '-p', f'start_delay:={args.start_delay}',
-                               # controller, plant_sim (curvature) and recorder: the path clock
-                               # starts when all three receive the setpoints
+                               # controller, plant_sim or virtual_io (curvature) and recorder:
+                               # the path clock starts when all three receive the setpoints
                                '-p', 'wait_for_subscribers:=3'],
     }
+    if args.rt_priority:
+        for n in ('plant_sim', 'controller'):
+            node_args[n] += ['-p', f'rt_priority:={args.rt_priority}']
+
     if args.rate:
         node_args['plant_sim'] += ['-p', f'sensor_rate:={args.rate}']
         node_args['controller'] += ['-p', f'rate:={args.rate}']
@@ -272,21 +299,29 @@ def main(argv=None) -> int:
 
         processes, stop_order = VIRTUAL_PROCESSES, VIRTUAL_STOP_ORDER
         port = free_port()
-        node_args['virtual_io'] = ['-p', f'port:={port}']
+        # the module's contact feels the path's curvature as plant_sim's does (path_file,
+        # contact_patch; 'point' there is the path's curvature at the contact point)
+        node_args['virtual_io'] = ['-p', f'port:={port}', '-p', f'path_file:={path_file}',
+                                   '-p', f'contact_patch:={args.contact_patch}']
         node_args['daq_bridge'] = ['-p', f'port:={port}']
+        if args.rt_priority:
+            for n in ('virtual_io', 'daq_bridge'):
+                node_args[n] += ['-p', f'rt_priority:={args.rt_priority}']
         if args.rate:
             node_args['daq_bridge'] += ['-p', f'rate:={args.rate}']
-        # no plant_sim: the controller and the recorder receive the setpoints
-        node_args['setpoint_generator'] = [a if a != 'wait_for_subscribers:=3' else
-                                           'wait_for_subscribers:=2'
-                                           for a in node_args['setpoint_generator']]
+        # virtual_io takes plant_sim's place among the setpoints' three subscribers
 
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     procs: dict[str, subprocess.Popen] = {}
     logs = {}
+    # SIGTERM (a supervisor, systemd, a CI timeout) stops the run as Ctrl-C does: the nodes are
+    # stopped in order and the bag recorded so far is analysed; without this the default action
+    # ended this process at once and left its nodes running. Installed before rclpy.init, whose
+    # own handler chains to it.
+    signal.signal(signal.SIGTERM, _interrupt)
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     monitor = Monitor(context)
@@ -370,9 +405,10 @@ def main(argv=None) -> int:
                 mae = monitor.metrics.get('mean_abs_error', 'n/a')
                 log(f'{now:5.1f} s  path {100 * monitor.progress:5.1f} %  mode '
                     f'{monitor.controller.get("mode", "?")}  window mean |e| {mae} N')
-    except KeyboardInterrupt:
-        log('interrupted')
-        status = 130
+    except (KeyboardInterrupt, ExternalShutdownException) as exc:
+        sigterm = exc.args == ('SIGTERM',)
+        log('interrupted' + (' (SIGTERM)' if sigterm else ''))
+        status = 143 if sigterm else 130   # 128 + the signal, as a shell reports it
     finally:
         for name in stop_order:
             p = procs.get(name)
@@ -435,7 +471,7 @@ def main(argv=None) -> int:
         'controller': law,
         'params_files': {n: [str(f) for f in fs] for n, fs in params_files.items()},
         'path': str(path_file),
-        'contact_patch': args.contact_patch if args.io == 'sim' else None,
+        'contact_patch': args.contact_patch,
         'duration_s': m.duration_s,
         'samples': m.samples,
         'mean_abs_error': m.mean_abs_error,
@@ -460,6 +496,9 @@ def main(argv=None) -> int:
         'safe_state_events': faults,
         # lift-offs the supervisor re-approached (no fault: sequenced like one, see supervisor)
         'contact_losses': _int(monitor.controller.get('contact_losses')),
+        # the --rt-priority asked for and what each process of the loop reported it got
+        'rt_priority': args.rt_priority,
+        'scheduling': dict(sorted(monitor.scheduling.items())),
         'fault_messages': sorted(set(monitor.errors)) if faults else [],
         'completed': status == 0,
         'bag': str(bag),
@@ -490,6 +529,9 @@ def main(argv=None) -> int:
     losses = summary['contact_losses']
     print(f'contact losses        {losses if losses is not None else "unknown"} (lift-offs, '
           're-approached softly)')
+    if args.rt_priority or any('refused' in v for v in summary['scheduling'].values()):
+        print('scheduling            ' + '; '.join(f'{k} {v}' for k, v in
+                                                   summary['scheduling'].items()))
     print(f'plots and report      {out}')
     return status
 
