@@ -7,7 +7,9 @@ while ``--busy`` processes of this script spin on the CPU (time-shared, as other
 computer would). Each run has a ROS domain of its own, loopback only
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``). Per run it prints the summary's mean |e| (the whole
 path as the metrics report it), the tracking error over the path proper (RMS, max), the samples the
-recorder kept, safe-state events and what scheduling each node of the loop reported.
+recorder kept and over how long, the controller's own error over the same span (from its
+``controller_state``: reference and measurement of each step, so gaps in the record cannot bias
+it), safe-state events and what scheduling each node of the loop reported.
 
 The recorder is not given the priority (README, "Real-time priority"): under load it keeps fewer
 of the best-effort samples than the loop ran on, so ``samples`` is the record's count, not the
@@ -46,7 +48,8 @@ def run_once(out: Path, io: str, priority: int, domain: int, timeout: float) -> 
     s = json.loads((out / 'summary.json').read_text())
     s['wall'] = wall
     te = s.get('tracking_error_on_path') or {}
-    if s.get('mean_abs_error') is None or not te.get('samples'):
+    if s.get('mean_abs_error') is None or not te.get('samples') \
+            or not (s.get('controller_error_on_path') or {}).get('samples'):
         # the recorder (time-shared) was starved: its bag lacks the path's setpoints
         return {'error': f'record incomplete: {s.get("samples")} force samples over '
                          f'{s.get("duration_s") or 0:.1f} s, {te.get("samples", 0)} on the path '
@@ -80,6 +83,7 @@ def main(argv=None) -> int:
                     s = run_once(Path(tmp) / f'run{k}_{prio}', a.io, prio, domain, a.timeout)
                     rows.append((k, prio, s))
                     te = s.get('tracking_error_on_path') or {}
+                    ce = s.get('controller_error_on_path') or {}
                     sched = s.get('scheduling') or {}
                     print(f'pair {k} rt_priority {prio:2d}: '
                           + (s['error'] if 'error' in s else
@@ -87,6 +91,9 @@ def main(argv=None) -> int:
                              f"{te.get('rms', float('nan')):.3f} N max "
                              f"{te.get('max', float('nan')):.2f} N, samples {s['samples']} "
                              f"({s['duration_s']:.1f} s, {te.get('samples')} on the path), "
+                             f"controller's own mean|e| {ce.get('mean_abs', float('nan')):.3f} "
+                             f"RMS {ce.get('rms', float('nan')):.3f} max "
+                             f"{ce.get('max', float('nan')):.2f} N, "
                              f"events {s['safe_state_events']}, "
                              f"load {os.getloadavg()[0]:.1f}; "
                              + '; '.join(f'{n} {v}' for n, v in sched.items())), flush=True)
@@ -96,14 +103,18 @@ def main(argv=None) -> int:
     print(f'# io {a.io}, {a.busy} busy processes, {os.cpu_count()} cores, 1-min load average '
           f'{load0:.2f} at start, {os.getloadavg()[0]:.2f} at end')
     print(f'{"rt_priority":>11} {"mean|e| N":>10} {"path RMS N":>11} {"path max N":>11} '
-          f'{"samples":>8} {"events":>7}')
+          f'{"samples":>8} {"path s":>7} {"own mean|e| N":>14} {"own RMS N":>10} '
+          f'{"own max N":>10} {"events":>7}')
     for _, prio, s in rows:
         if 'error' in s:
             print(f'{prio:>11} {"(record incomplete or run failed: see above)":>10}')
             continue
         te = s.get('tracking_error_on_path') or {}
+        ce = s.get('controller_error_on_path') or {}
         print(f"{prio:>11} {s['mean_abs_error']:>10.3f} {te.get('rms', float('nan')):>11.3f} "
               f"{te.get('max', float('nan')):>11.2f} {s['samples']:>8} "
+              f"{s['duration_s']:>7.1f} {ce.get('mean_abs', float('nan')):>14.3f} "
+              f"{ce.get('rms', float('nan')):>10.3f} {ce.get('max', float('nan')):>10.2f} "
               f"{s['safe_state_events']:>7}")
     return 0
 

@@ -602,3 +602,39 @@ def test_bad_time_range_is_refused():
     with pytest.raises(ValueError, match='end .* must be after start'):
         ab.AnalysisOptions(start=2.0, end=1.0)
     assert run_main('--start', 'nan', 'x')[0] == 2
+
+
+def test_gaps_in_the_record_along_a_path_are_not_steps(tmp_path):
+    """A starved recorder keeps every few setpoints: the path stays one segment."""
+    ts = make_typestore()
+    T = ts.types
+    H = T['std_msgs/msg/Header']
+    V3 = T['geometry_msgs/msg/Vector3']
+    w = BagWriter(tmp_path / 'b', ts)
+    w.add_topic('/force', CONTRACT_TYPES['force'])
+    w.add_topic('/force_setpoint', CONTRACT_TYPES['force_setpoint'])
+
+    def force(t):   # a leading edge: 35 -> 10 -> 127 N within a second
+        return 35.0 - 25.0 * min(t, 0.3) / 0.3 + (117.0 * min(t - 0.3, 0.7) / 0.7 if t > 0.3 else 0)
+
+    # a 200 Hz stream with what a starved recorder leaves of it: two 150 ms gaps on the flanks,
+    # then every other setpoint
+    kept = {k for k in range(0, 2000, 5)
+            if not (200 <= k < 350 or 500 <= k < 650 or (800 <= k < 1000 and k % 10))}
+    for k in range(2000):
+        ns = T0_NS + k * 1_000_000
+        t = k * 1e-3
+        stamp = T['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9)
+        if k in kept:
+            sp = T['flap_force_msgs/msg/ForceSetpoint'](
+                header=H(stamp=stamp, frame_id=''), force=force(t), force_rate=0.0,
+                force_accel=0.0, arc_length=1.0 + 50.0 * t, curvature_radius=math.inf)
+            w.write('/force_setpoint', ns, ts.serialize_cdr(sp, sp.__msgtype__))
+        m = T['geometry_msgs/msg/WrenchStamped'](
+            header=H(stamp=stamp, frame_id=''), wrench=T['geometry_msgs/msg/Wrench'](
+                force=V3(x=0.0, y=0.0, z=force(t)), torque=V3(x=0.0, y=0.0, z=0.0)))
+        w.write('/force', ns, ts.serialize_cdr(m, m.__msgtype__))
+    w.close()
+    segs = ab.analyze_bag(tmp_path / 'b').to_dict()['segments']
+    assert [s['kind'] for s in segs] == ['start'], [(s['kind'], s['t_start']) for s in segs]
+    assert segs[0]['samples'] == 2000

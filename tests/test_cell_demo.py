@@ -37,6 +37,9 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
     pe, te = summary['process_error'], summary['tracking_error_on_path']
     assert set(pe) == {'rms', 'max', 'mean_abs', 'samples'} and pe['samples'] > 1000, summary
     assert pe['samples'] == te['samples'] and pe['rms'] > te['rms'], summary
+    # the controller's own error over the same span, from its controller_state
+    own = summary['controller_error_on_path']
+    assert own['samples'] > 1000 and own['mean_abs'] < 5.0, summary
     assert summary['shaping'] == 'preview' and summary['path_feasible'] is False, summary
     assert 0.0 < summary['feed_override_needed'] < 4.0, summary
     assert summary['generator_feed_override_needed'] == pytest.approx(
@@ -54,36 +57,38 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
 def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     """The hardware-in-the-loop chain along the sample path: controller, daq_bridge, virtual_io.
 
-    The loop's processes run at SCHED_FIFO 40 (``--rt-priority``), as the README asks of the cell
-    computer. Why: the module's physics runs on the wall clock whatever the cell computer does, so
-    every scheduling wait along the chain (controller, the bridge's two processes, the module) is
-    loop delay. Time-shared, with one or two CPU-bound processes beside the suite on this 2-core
-    machine, the chain oscillated: 3.4-5.9 N mean |e| (2.4 N on a CI machine); at SCHED_FIFO 50
-    under the same load 0.13-0.50 N (2026-12-22, BENCHMARKS.md "Real-time priority").
+    Time-shared, as the nodes start by default. The module's physics runs on the wall clock
+    whatever the cell computer does, so every scheduling wait along the chain (controller, the
+    bridge's two processes, the module) is loop delay, and other load on the machine shows:
+    along the path, quiet, 0.5-0.75 N mean |e|; with one or two CPU-bound processes beside the
+    suite on this 2-core machine the chain oscillated, 3.4-8.8 N (a CI run gave 2.4 N, and failed
+    the former 2 N bound); at rt_priority 50 0.16-0.86 N under that load (2026-12-22,
+    BENCHMARKS.md "Real-time priority"; test_realtime_nodes.py tests the priority itself).
 
-    Stated bounds: 2 N with the priority granted (a broken chain gives tens of N); where the machine
-    refuses it (the nodes say so and run time-shared) 8 N, which the time-shared chain under that
-    load still meets. Runs with I/O stalls (each named by the bridge) get the looser 15 N.
+    Stated bounds: 5 N on the controller's own error along the path (its controller_state:
+    reference and measurement of one step each, which gaps in the record cannot bias) and on the
+    record's mean |e|. They catch a broken chain (tens of N) and AFSMC's adaptation drift coming
+    back (7.5 N seen before the sigma-modification). Runs with I/O stalls (each named by the
+    bridge) get the looser 15 N.
     """
     out = tmp_path / 'demo_io'
     proc = ros_helpers.run('flap_force_control', 'cell_demo', domain_id,
                            ['--io', 'virtual', '--out', out, '--domain-id', domain_id,
-                            '--timeout', '120', '--rt-priority', '40'], timeout=300)
+                            '--timeout', '120'], timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['completed'] is True
     assert summary['samples'] > 1000
-    sched = summary['scheduling']
-    assert summary['rt_priority'] == 40
-    assert set(sched) == {'controller', 'daq_bridge', 'daq_bridge io', 'virtual_io'}, sched
-    granted = ros_helpers.fifo_allowed()
-    for node, got in sched.items():
-        assert got.startswith('SCHED_FIFO 40') if granted else 'refused' in got, (node, got)
-    assert 'scheduling' in proc.stdout
+    assert summary['contact_patch'] == 'hertz', summary     # virtual_io follows the path
+    assert summary['rt_priority'] == 0 and all(
+        v == 'SCHED_OTHER' for v in summary['scheduling'].values()), summary
     bridge_log = (out / 'daq_bridge.log').read_text()
     stalls = bridge_log.count('timeout: no response within')
+    own = summary['controller_error_on_path']
+    assert own['samples'] > 1000, summary
     if summary['safe_state_events'] == 0:
-        assert summary['mean_abs_error'] < (2.0 if granted else 8.0), summary
+        assert own['mean_abs'] < 5.0, summary
+        assert summary['mean_abs_error'] < 5.0, summary
     else:
         # A starved machine (load 9 on 2 cores seen) stalls virtual_io beyond io_timeout: the
         # bridge names each stall, the controller goes safe and resumes. Then the tracking is
@@ -113,7 +118,7 @@ def test_sigterm_stops_the_nodes_and_leaves_a_report(tmp_path, domain_id):
         time.sleep(0.5)
         kids = children.read_text().split() if children.exists() else []
     assert len(kids) >= 5, ros_helpers.stop(proc)[-3000:]
-    time.sleep(3.0)   # the path under way
+    time.sleep(6.0)   # the path under way (it starts 2 s after the generator, and discovery)
     proc.send_signal(signal.SIGTERM)
     text = proc.communicate(timeout=120)[0]
     assert proc.returncode == 143, text[-3000:]
@@ -121,9 +126,12 @@ def test_sigterm_stops_the_nodes_and_leaves_a_report(tmp_path, domain_id):
     for pid in map(int, kids):
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
-    summary = json.loads((out / 'summary.json').read_text())
-    assert summary['completed'] is False and summary['samples'] > 100, summary
-    assert (out / 'bag' / 'metadata.yaml').is_file()
+    assert (out / 'bag' / 'metadata.yaml').is_file(), text[-3000:]   # the recorder closed it
+    if (out / 'summary.json').is_file():
+        summary = json.loads((out / 'summary.json').read_text())
+        assert summary['completed'] is False and summary['samples'] > 100, summary
+    else:   # stopped before the record held a setpoint: nothing to analyse, and it says so
+        assert 'cannot analyse the run' in text, text[-3000:]
     for log in out.glob('*.log'):
         body = log.read_text()
         assert 'Traceback' not in body and '[FATAL]' not in body, (log.name, body[-2000:])

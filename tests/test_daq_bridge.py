@@ -75,18 +75,14 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
     from rclpy.executors import SingleThreadedExecutor
 
     port = free_port()
-    # the loop at real-time priority where the machine allows it, as on the cell computer
-    # (README, "Real-time priority"): time-shared, two busy processes beside it made this loop
-    # 5-9 N on a loaded fresh-clone run
-    rt = ['-p', 'rt_priority:=40'] if rh.fifo_allowed() else []
-    vio_args = ['--ros-args', '-p', f'port:={port}', '-p', 'latency:=0.0005', *rt]
+    vio_args = ['--ros-args', '-p', f'port:={port}', '-p', 'latency:=0.0005']
     procs = {'virtual_io': rh.start('flap_force_sim', 'virtual_io', domain_id, vio_args),
              'daq_bridge': rh.start('flap_force_sim', 'daq_bridge', domain_id,
                                     ['--ros-args', '-p', f'port:={port}', '-p', 'rate:=500.0',
                                      '-p', 'reconnect_max:=0.5', '-p',
-                                     f'io_process:={io_process}', *rt]),
+                                     f'io_process:={io_process}']),
              'controller': rh.start('flap_force_control', 'controller', domain_id,
-                                    ['--ros-args', '-p', 'rate:=500.0', *rt])}
+                                    ['--ros-args', '-p', 'rate:=500.0'])}
     obs = Observer(ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(obs.node)

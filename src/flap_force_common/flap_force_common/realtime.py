@@ -5,8 +5,8 @@ module), each woken by the one before. Under the default time-sharing policy (``
 every wake-up may wait behind whatever else runs on the core, and the waits add up along the
 chain. Measured on the 2-core development machine with two CPU-bound processes beside the suite
 (BENCHMARKS.md, "Real-time priority"): the loop through ``daq_bridge`` and ``virtual_io`` along the
-sample path oscillated, 3.4-5.9 N mean |e| (0.37-0.45 N quiet); with its processes at
-``SCHED_FIFO`` 50 it tracked within 0.13-0.50 N under the same load.
+sample path oscillated, 3.4-8.8 N mean |e| (about 0.5 N quiet); with its processes at
+``SCHED_FIFO`` 50 it tracked within 0.16-0.86 N under the same load.
 
 ``SCHED_FIFO`` threads run before every time-shared thread and are not time-sliced among
 themselves: they must block (as the nodes do, between messages) or they hold a core. The kernel's

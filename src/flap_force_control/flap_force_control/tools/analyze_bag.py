@@ -296,6 +296,11 @@ class _Stream:
             pass
 
 
+#: An interval between recorded setpoints longer than this many times the shortest one is a gap
+#: in the record; along a path a force jump across a gap is not a step.
+GAP_FACTOR = 1.5
+
+
 class _SetpointTrack:
     """Setpoint records in a stream with segment detection; ZOH of (force, segment id)."""
 
@@ -307,6 +312,7 @@ class _SetpointTrack:
         self.segments: List[Segment] = []
         self.carry: Optional[Tuple[int, float, int]] = None   # last (stamp, force, seg)
         self._prev = None  # (stamp, force, rate, arc, accel)
+        self._dt_min = math.inf   # shortest interval between setpoints seen [s]
 
     def _segment_of(self, rec) -> int:
         ns, force, rate, arc, accel = rec
@@ -317,11 +323,19 @@ class _SetpointTrack:
         else:
             pns, pf, prate, parc, paccel = self._prev
             dt = (ns - pns) * 1e-9
+            if dt > 0.0:
+                self._dt_min = min(self._dt_min, dt)   # the stream's period (gaps only add)
             predicted = pf + prate * dt + 0.5 * paccel * dt * dt
-            if abs(force - predicted) > self.thr:
-                kind = 'step'
-            elif (parc == 0.0) != (arc == 0.0) or arc < parc:
+            if (parc == 0.0) != (arc == 0.0) or arc < parc:
                 kind = 'path' if arc != 0.0 else 'hold'
+            elif arc > parc and parc != 0.0 and dt > GAP_FACTOR * self._dt_min:
+                # on along the path after a gap in the record: the force moved with the path,
+                # however far it is from the prediction over the gap (a recorder starved of CPU
+                # drops setpoints: one missing at the leading edge's 1000 N/s and 16000 N/s^2
+                # is 1.8 N off the second-order prediction, gaps of 150 ms are tens of N)
+                pass
+            elif abs(force - predicted) > self.thr:
+                kind = 'step'
         self._prev = rec
         if kind is not None:
             if self.segments:

@@ -486,6 +486,9 @@ def main(argv=None) -> int:
         # the tracking error (against the published setpoint) over the same samples: the path
         # proper without the lift-off, as the offline harness (harness.simulate_path) reports it
         'tracking_error_on_path': clean(path_quality['tracking_error_on_path']),
+        # the controller's own error (its controller_state: reference and measurement of each
+        # step) over the same span, which gaps in the record cannot bias
+        'controller_error_on_path': clean(path_quality['controller_error_on_path']),
         'shaping': path_quality['shaping'],
         'path_feasible': path_quality['path_feasible'],
         'feed_override': path_quality['feed_override'],
@@ -516,6 +519,10 @@ def main(argv=None) -> int:
     pe, te = path_quality['process_error'], path_quality['tracking_error_on_path']
     print(f'on the path proper    RMS {te["rms"]:.3f} N, max {te["max"]:.3f} N against the '
           'setpoint (without the lift-off)')
+    ce = summary['controller_error_on_path']
+    if ce['samples']:
+        print(f'controller\'s own      RMS {ce["rms"]:.3f} N, max {ce["max"]:.3f} N, mean |e| '
+              f'{ce["mean_abs"]:.3f} N over {ce["samples"]} of its states on the path')
     print(f'process error         RMS {pe["rms"]:.3f} N, max {pe["max"]:.3f} N, mean |e| '
           f'{pe["mean_abs"]:.3f} N (against the unshaped process target; shaping '
           f'{path_quality["shaping"]})')
@@ -615,12 +622,13 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
            'path_feasible': feas['path_feasible'],
            'feed_override_needed': feas['feed_override_needed'],
            'process_error': ProcessErrorResult(nan, nan, nan, 0).to_dict(),
-           'tracking_error_on_path': ProcessErrorResult(nan, nan, nan, 0).to_dict()}
+           'tracking_error_on_path': ProcessErrorResult(nan, nan, nan, 0).to_dict(),
+           'controller_error_on_path': ProcessErrorResult(nan, nan, nan, 0).to_dict()}
     if t_a is None:
         return out
     probe = open_reader(bag)
     try:
-        names = {k: find_topic(probe, k) for k in ('force', 'force_setpoint')}
+        names = {k: find_topic(probe, k) for k in ('force', 'force_setpoint', 'controller_state')}
     finally:
         probe.close()
     fs = _Stream(bag, None, 'header', names['force'], lambda m: (float(m.wrench.force.z),))
@@ -646,6 +654,22 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
         ts, sp[:, 1], tf[keep], f[keep, 1], ps.target_force).to_dict()
     # the tracking error over the same samples, to compare with the offline harness
     out['tracking_error_on_path'] = process_error(sp[j[keep], 2], f[keep, 1]).to_dict()
+    # the controller's own error over the same span: each controller_state holds the reference
+    # and the measurement of one step, so gaps in the record (a recorder starved of CPU keeps
+    # every few best-effort messages) drop samples but cannot bias it, while the figures above
+    # hold the latest recorded setpoint across a gap
+    if names['controller_state'] is not None:
+        cs = _Stream(bag, None, 'header', names['controller_state'],
+                     lambda m: (float(m.reference), float(m.measured), float(m.safe_state)))
+        try:
+            c = np.array([r for k in cs.chunks() for r in k], dtype=float).reshape(-1, 4)
+        finally:
+            cs.close()
+        tc = (c[:, 0] - t0) * 1e-9
+        t_end = tf[keep].max() if keep.any() else -np.inf
+        on = ((tc >= t_a) & (tc <= t_end) & (c[:, 3] == 0.0) & np.isfinite(c[:, 1])
+              & np.isfinite(c[:, 2]))
+        out['controller_error_on_path'] = process_error(c[on, 1], c[on, 2]).to_dict()
     return out
 
 
