@@ -17,9 +17,6 @@ from ros_helpers import drop_sys_nice, fifo_allowed
 from flap_force_common import realtime
 from flap_force_common.realtime import PRIORITY_MAX, Scheduling, check_priority, set_realtime
 
-linux_only = pytest.mark.skipif(not hasattr(os, 'sched_setscheduler'),
-                                reason='SCHED_FIFO is Linux-only')
-
 CHILD = textwrap.dedent("""
     import json, os, sys, threading
     from flap_force_common.realtime import current, set_realtime
@@ -67,11 +64,13 @@ def test_priority_zero_changes_nothing():
     assert realtime.current() == before
 
 
-@linux_only
 def test_every_thread_takes_the_policy_and_new_threads_inherit_it():
-    if not fifo_allowed():
-        pytest.skip('this machine refuses SCHED_FIFO to the test (see the refusal test)')
+    """Granted: every thread, and later ones inherit it. Refused here: nothing changes."""
     out = run_child(7)
+    if not fifo_allowed():   # the machine's answer, as a user without an rtprio limit gets it
+        assert out['refused'] and out['threads'] == 0 and 'rtprio' in out['reason'], out
+        assert all(p[0] != 'SCHED_FIFO' for p in out['policies']), out['policies']
+        return
     assert not out['refused'] and out['str'].startswith('SCHED_FIFO 7 (')
     assert out['threads'] >= 2              # the main thread and the one started before
     # the threads present before the call, and the one created after it by an RT thread
@@ -79,7 +78,6 @@ def test_every_thread_takes_the_policy_and_new_threads_inherit_it():
     assert all(p == ['SCHED_FIFO', 7] for p in out['policies']), out['policies']
 
 
-@linux_only
 def test_without_the_right_nothing_changes_and_the_reason_says_how_to_grant_it():
     out = run_child(20, preexec_fn=drop_sys_nice)
     assert out['refused'] and out['threads'] == 0

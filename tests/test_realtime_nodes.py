@@ -74,8 +74,8 @@ def values(status) -> dict:
 
 @pytest.mark.parametrize('exe', list(NODES))
 def test_granted_every_thread_runs_fifo_and_diagnostics_say_so(exe, domain_id):
-    if not ros_helpers.fifo_allowed():
-        pytest.skip('this machine refuses SCHED_FIFO to the tests (the refusal test runs)')
+    """With the right (root here): SCHED_FIFO everywhere; a machine without it: refused, named."""
+    granted = ros_helpers.fifo_allowed()
     package, name, extra = NODES[exe]
     proc = ros_helpers.start(package, exe, domain_id,
                              ['--ros-args', '-p', f'rt_priority:={PRIORITY}', *extra])
@@ -83,21 +83,26 @@ def test_granted_every_thread_runs_fifo_and_diagnostics_say_so(exe, domain_id):
         got = statuses_of(domain_id, proc, name, 2)
         assert got, ros_helpers.stop(proc)[-3000:]
         v = values(got[-1])
-        assert v['scheduling'].startswith(f'SCHED_FIFO {PRIORITY}'), v
         policies = thread_policies(proc.pid)
-        if exe == 'virtual_io':
+        key = 'io_scheduling' if exe == 'daq_bridge' else 'scheduling'
+        if not granted:   # what a user without an rtprio limit gets: named, and time-shared
+            assert 'refused' in v[key] and f'rt_priority {PRIORITY} refused' in got[-1].message
+            assert all(p[0] != os.SCHED_FIFO for p in policies), policies
+        elif exe == 'virtual_io':
             # the module's child process takes the priority; the ROS side (parameters,
             # diagnostics) stays time-shared
+            assert v['scheduling'].startswith(f'SCHED_FIFO {PRIORITY}'), v
             assert all(p == (os.SCHED_OTHER, 0) for p in policies), policies
         else:
+            assert v[key].startswith(f'SCHED_FIFO {PRIORITY}'), v
+            assert v['scheduling'].startswith(f'SCHED_FIFO {PRIORITY}'), v
             assert policies and all(p == (os.SCHED_FIFO, PRIORITY) for p in policies), policies
-        if exe == 'daq_bridge':
-            assert v['io_scheduling'].startswith(f'SCHED_FIFO {PRIORITY}'), v
-        assert 'refused' not in got[-1].message
+        if granted:
+            assert 'refused' not in got[-1].message
     finally:
         out = ros_helpers.stop(proc)
     assert 'Traceback' not in out, out[-3000:]
-    if exe != 'virtual_io':
+    if granted and exe != 'virtual_io':
         assert 'real-time scheduling of' in out and f'SCHED_FIFO {PRIORITY}' in out, out[-2000:]
 
 
