@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-__all__ = ['ContactPatch', 'patch_radius', 'PATCH_CHOICES']
+__all__ = ['ContactPatch', 'patch_radius', 'felt_radius', 'PATCH_CHOICES']
 
 #: Values of plant_sim's ``contact_patch``: the curvature at the contact point, or over the patch.
 PATCH_CHOICES = ('point', 'hertz')
@@ -154,3 +154,16 @@ def patch_radius(patch: ContactPatch, s: float, model, deformation: float,
         r = clip(patch.radius(s, a))
         a = 0.5 * (a + math.sqrt(d / (1.0 / r_b + 1.0 / r)))    # 1/inf = 0
     return clip(patch.radius(s, a)), a
+
+
+def felt_radius(patch: ContactPatch, s: float, model, deformation: float, half_width: float,
+                mode: str) -> tuple[float, float]:
+    """Return the radius the contact feels at ``s`` and the half-width, for ``contact_patch``.
+
+    ``mode`` ``'hertz'``: :func:`patch_radius` (from ``half_width``, the previous call's);
+    ``'point'``: the path's radius at ``s``, clipped as the contact model takes it, and 0.
+    What plant_sim and virtual_io both take at each setpoint's arc length.
+    """
+    if mode == 'hertz':
+        return patch_radius(patch, s, model, deformation, half_width)
+    return model.clip_radius(patch.radius(s, 0.0)), 0.0

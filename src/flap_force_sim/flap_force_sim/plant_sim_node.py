@@ -60,7 +60,7 @@ from flap_force_common import ros as rc
 from flap_force_msgs.msg import ForceSetpoint, ValveCommand
 
 from . import plant_sim_core as core
-from .contact_patch import ContactPatch, patch_radius
+from .contact_patch import ContactPatch, felt_radius
 from .params import PlantParams
 from .plant import PneumaticPlant
 from .plant_sim_core import SPECS, SPECS_BY_NAME, specs_for
@@ -292,14 +292,10 @@ class PlantSimNode(Node):
                 self._input_warning = f'force_setpoint.arc_length {s_mm!r} mm ignored'
                 self.get_logger().warning(self._input_warning, throttle_duration_sec=5.0)
                 return
-            if self.values['contact_patch'] == 'hertz':
-                radius, self._patch_half_width = patch_radius(
-                    self._patch, s_mm * 1e-3, self.plant.contact_models[0],
-                    float(self.plant.deformation[0]), self._patch_half_width)
-            else:
-                radius = self.plant.contact_models[0].clip_radius(
-                    self._patch.radius(s_mm * 1e-3, 0.0))
-                self._patch_half_width = 0.0
+            radius, self._patch_half_width = felt_radius(
+                self._patch, s_mm * 1e-3, self.plant.contact_models[0],
+                float(self.plant.deformation[0]), self._patch_half_width,
+                self.values['contact_patch'])
             self._setpoint_curv = float(radius)
             if self.values['follow_setpoint_curvature']:
                 self._apply_curvature()

@@ -27,7 +27,7 @@ import time
 
 from . import daq
 from .child_process import read_until_stopped, stop_child
-from .contact_patch import PATCH_CHOICES, ContactPatch, patch_radius
+from .contact_patch import PATCH_CHOICES, ContactPatch, felt_radius
 from .modbus_io import VirtualModule, VirtualServer
 from .params import PlantParams
 from .plant import PneumaticPlant
@@ -178,14 +178,9 @@ class VirtualCell:
             return
         with self.module.lock:
             self._arc = float(s)
-            if self.contact_patch == 'hertz':
-                radius, self._half_width = patch_radius(
-                    self._patch, self._arc, self.plant.contact_models[0],
-                    float(self.plant.deformation[0]), self._half_width)
-            else:
-                radius = self.plant.contact_models[0].clip_radius(self._patch.radius(self._arc,
-                                                                                     0.0))
-                self._half_width = 0.0
+            radius, self._half_width = felt_radius(
+                self._patch, self._arc, self.plant.contact_models[0],
+                float(self.plant.deformation[0]), self._half_width, self.contact_patch)
             if radius != float(self.plant.curvature_radius[0]):
                 try:
                     self.plant.set_curvature_radius(radius)
