@@ -6,7 +6,9 @@ simulated pneumatic plant with sensor noise, for the four controllers of the pap
 SMC with sgn, SMC with sat(0.02), AFSMC) and two rows beyond the paper, a PID tuned on the
 nominal plant (``pid_tuned``) and a linear ADRC tuned the same way (``adrc``). The step also
 gets a ``limit`` row: the smallest mean |e| any controller could reach on the same plant and
-metric (:func:`step_limit`), and every row's ratio to it. Every figure is the mean over
+metric (:func:`step_limit`), and every row's ratio to it, and a ``bound`` row: the best 1 kHz
+command sequence found with the plant known exactly (:func:`step_bound`), which, unlike the
+limit, has to stop the force with the valve. Every figure is the mean over
 ``--seeds`` noise seeds; the metrics are those of :mod:`flap_force_control.metrics` (mean |e|
 over the whole run and after a settling window, RMS, max, chattering as total variation per
 second and RMS above 10 Hz).
@@ -70,6 +72,8 @@ __all__ = [
     'METRIC_KEYS',
     'run_experiments',
     'step_limit',
+    'step_bound',
+    'expected_abs',
     'tune_pid',
     'tune_afsmc',
     'tune_adrc',
@@ -164,6 +168,7 @@ def run_experiments(
     progress: Callable[[str], None] | None = None,
     keep_runs: bool = False,
     limit: bool = True,
+    bound: bool = True,
 ):
     """Run both experiments for every row and seed.
 
@@ -173,7 +178,9 @@ def run_experiments(
         ``{"experiments": {exp: {row: {metric: mean over seeds}}}, "per_seed": {...}}`` and,
         with ``keep_runs``, ``"runs": {exp: {row: RunResult of seed 0}}``. With ``limit``, the
         step also gets ``"limit"``: :func:`step_limit` over the same seeds, with
-        ``"ratio": {row: mean_abs_error / limit}``.
+        ``"ratio": {row: mean_abs_error / limit}``. With ``bound`` (and ``limit``), the step also
+        gets ``"bound"``: :func:`step_bound` started from every row's seed-0 commands, with
+        ``"ratio"`` to the limit (``quick``: 20 iterations per start instead of 200).
     """
     gains = {**GAINS, **(gains or {})}
     params = params or PlantParams()
@@ -186,6 +193,7 @@ def run_experiments(
         out['experiments'][ename] = {}
         out['per_seed'][ename] = {}
         out['runs'][ename] = {}
+        first = {}  # each row's seed-0 commands: the bound's starts
         for row in rows:
             per = []
             for seed in range(seeds):
@@ -194,8 +202,10 @@ def run_experiments(
                 m = res.metrics()
                 per.append({k: float(getattr(m, k))
                             for k in METRIC_KEYS + ('saturation_fraction',)})
-                if keep_runs and seed == 0:
-                    out['runs'][ename][row] = res
+                if seed == 0:
+                    first[row] = res.command[:, 0]
+                    if keep_runs:
+                        out['runs'][ename][row] = res
                 done += 1
                 if progress:
                     progress(f'[{done}/{total}] {ename} {row} seed {seed}: '
@@ -211,6 +221,13 @@ def run_experiments(
             if progress:
                 progress(f"{ename} limit: mean|e| {lim['mean_abs_error']:.3f} N "
                          f"(rise {1e3 * lim['rise_time']:.1f} ms)")
+            if bound:
+                b = step_bound(first, exp, params=params, maxiter=20 if quick else 200)
+                b['ratio'] = b['mean_abs_error'] / lim['mean_abs_error']
+                out['experiments'][ename]['bound'] = b
+                if progress:
+                    progress(f"{ename} bound: mean|e| {b['mean_abs_error']:.3f} N "
+                             f"({b['ratio']:.3f} x limit, from {b['start']}'s commands)")
     if not keep_runs:
         del out['runs']
     return out
@@ -273,6 +290,122 @@ def step_limit(experiment: Experiment = STEP, seeds: int = 5, params: PlantParam
             'noise_floor': float(np.mean(np.abs(noise[crossed:]))) if crossed < steps else 0.0,
         })
     return {k: float(np.mean([p[k] for p in per])) for k in per[0]}
+
+
+def expected_abs(e, sigma: float):
+    """``E|e + n|`` for ``n ~ N(0, sigma^2)`` (the folded normal's mean) [N], vectorised.
+
+    ``sigma sqrt(2/pi) exp(-e^2 / (2 sigma^2)) + e erf(e / (sigma sqrt 2))``: the mean |error|
+    the metric sees, in expectation over the sensor noise, of a sample whose noise-free error
+    is ``e``. It is at least ``max(|e|, sigma sqrt(2/pi))``.
+    """
+    from scipy.special import erf
+
+    e = np.asarray(e, dtype=float)
+    if sigma <= 0.0:
+        return np.abs(e)
+    return (sigma * math.sqrt(2.0 / math.pi) * np.exp(-0.5 * (e / sigma) ** 2)
+            + e * erf(e / (sigma * math.sqrt(2.0))))
+
+
+def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams | None = None,
+               horizon: float = 0.06, dt: float = 1e-3, dt_sim: float = 5e-5,
+               maxiter: int = 200) -> dict:
+    r"""Best 1 kHz command sequence found for the step with the plant known exactly.
+
+    The limit (:func:`step_limit`) stops the force exactly at the setpoint, which no valve
+    can. This bound keeps that for the tail only: it searches the valve commands
+    ``u_0 .. u_{N-1}`` of the first ``horizon`` (held for a control period each, as the
+    loop's), on the same noise-free plant from the same start, for the smallest expected
+    score of the same metric,
+
+    .. math::
+
+        J(u) = \frac{1}{K}\Big(\sum_{k=0}^{N} E|F_m(t_k; u) + b - r + n_k|
+               + (K - N - 1)\,\sigma\sqrt{2/\pi}\Big),
+
+    ``F_m`` the noise-free sensor force, ``b`` the sensor bias, ``n_k`` the sensor noise
+    (:func:`expected_abs`) and the force taken as held exactly after the horizon. That is what
+    an open-loop controller knowing this plant exactly would score: no sensor noise enters an
+    open-loop force, and the expectation over the noise replaces the seeds. L-BFGS-B
+    (scipy) within the command limits, from each of ``starts`` (the rows' own step commands
+    are the natural ones), gradient by forward differences (0.01 V) on a batch of plants. A
+    local search: the figure is the best sequence found, an upper estimate of the best that
+    exists, not a lower bound.
+
+    Parameters
+    ----------
+    starts : dict of str to array_like
+        Initial command sequences [V], each at least ``horizon / dt`` long (longer ones are
+        cut), by name.
+    horizon : float
+        Span of the searched commands [s]; after it the force counts as held.
+    maxiter : int
+        L-BFGS-B iterations per start; 0 scores the starts without a search.
+
+    Returns
+    -------
+    dict
+        ``{"mean_abs_error" [N], "start" (the name the best came from), "start_cost" (each
+        start's own J [N]), "horizon" [s], "commands" [V], "force" (the noise-free force at
+        the samples 0..N [N])}``.
+    """
+    from scipy.optimize import minimize
+
+    if experiment.kind != 'step' or experiment.start_force > 0:
+        raise ValueError('step_bound needs a step experiment from a touching, exhausted start')
+    if not starts:
+        raise ValueError('step_bound needs at least one start sequence')
+    params = params or PlantParams()
+    n = int(round(horizon / dt))
+    steps = int(round(experiment.duration / dt))
+    if not 1 <= n < steps:
+        raise ValueError(f'horizon must span 1 to {steps - 1} control periods, got {horizon!r} s')
+    r, _, _ = reference(experiment, np.arange(n + 1) * dt)
+    sigma = float(params.sensor_noise_rms)
+    tail = (steps - n - 1) * sigma * math.sqrt(2.0 / math.pi)
+    lo, hi = float(params.u_min), float(params.u_max)
+    fd = 1e-2
+
+    def forces(U):  # U (n, m) -> noise-free sensor force at samples 0..n, (n + 1, m)
+        plant = PneumaticPlant([params] * U.shape[1], seed=0, dt_sim=dt_sim)
+        plant.reset(gap=0.0)  # as harness.simulate for start_force 0
+        out = np.empty((n + 1, U.shape[1]))
+        for k in range(n):
+            out[k] = plant.state[:, 5]
+            plant.step(U[k], dt)
+        out[n] = plant.state[:, 5]
+        return out
+
+    def cost(F):
+        return (expected_abs(F + params.sensor_bias - r[:, None], sigma).sum(0) + tail) / steps
+
+    def fun(u):
+        U = np.repeat(u[:, None], n + 1, axis=1)
+        U[np.arange(n), np.arange(n) + 1] += fd
+        U[np.arange(n), np.arange(n) + 1] -= 2.0 * fd * (u > hi - fd)  # backward at the top
+        J = cost(forces(np.clip(U, lo, hi)))
+        step = np.where(u > hi - fd, -fd, fd)
+        return J[0], (J[1:] - J[0]) / step
+
+    best = None
+    start_cost = {}
+    for name, u0 in starts.items():
+        u0 = np.clip(np.asarray(u0, dtype=float)[:n], lo, hi)
+        if u0.shape != (n,):
+            raise ValueError(f'start {name!r} must hold at least {n} commands')
+        start_cost[name] = float(cost(forces(u0[:, None]))[0])
+        u = u0
+        if maxiter > 0:
+            res = minimize(fun, u0, jac=True, method='L-BFGS-B', bounds=[(lo, hi)] * n,
+                           options={'maxiter': int(maxiter)})
+            u = np.clip(res.x, lo, hi)
+        F = forces(u[:, None])[:, 0]
+        j = float(cost(F[:, None])[0])
+        if best is None or j < best[0]:
+            best = (j, name, u, F)
+    return {'mean_abs_error': best[0], 'start': best[1], 'start_cost': start_cost,
+            'horizon': n * dt, 'commands': best[2].tolist(), 'force': best[3].tolist()}
 
 
 # --------------------------------------------------------------------------- tuning
@@ -535,8 +668,14 @@ def _table(results: dict) -> str:
                          f"{'-':>8s} {'-':>7s} {'-':>7s} {'-':>9s} {'-':>7s} {'-':>6s} "
                          f"{1.0:7.2f}  - (full supply until the setpoint, then held; noise floor "
                          f"{lim['noise_floor']:.3f} N)")
+        bnd = rows.get('bound')
+        if bnd is not None:
+            lines.append(f"{ename:10s} {'bound':10s} {'-':>16s} {bnd['mean_abs_error']:8.3f} "
+                         f"{'-':>8s} {'-':>7s} {'-':>7s} {'-':>9s} {'-':>7s} {'-':>6s} "
+                         f"{bnd['ratio']:7.2f}  - (best {1e3 * bnd['horizon']:.0f} ms of 1 kHz "
+                         f"commands found with the plant known exactly, then held)")
         for row, m in rows.items():
-            if row == 'limit':
+            if row in ('limit', 'bound'):
                 continue
             ratio = f"{lim['ratio'][row]:7.2f}" if lim is not None and row in lim['ratio'] \
                 else f"{'-':>7s}"

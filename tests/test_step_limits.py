@@ -1,0 +1,85 @@
+"""The step's physical limit and its sampled-command bound (step_limit, step_bound)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flap_force_control.harness import SINE, STEP, nominal_model, run_controller
+from flap_force_control.tools import reproduce_paper as rp
+from flap_force_sim.params import PlantParams
+
+QUICK_STEP = replace(STEP, duration=0.5, settle_time=0.25)
+
+
+@pytest.mark.parametrize('sigma', [0.05, 0.1, 0.4])
+@pytest.mark.parametrize('e', [-3.0, -0.2, 0.0, 0.07, 1.5])
+def test_expected_abs_is_the_folded_normal_mean(e, sigma):
+    n = np.random.default_rng(0).standard_normal(400_000) * sigma
+    np.testing.assert_allclose(rp.expected_abs(e, sigma), np.mean(np.abs(e + n)),
+                               rtol=4e-3, atol=4e-4)
+    assert rp.expected_abs(e, sigma) >= max(abs(e), sigma * math.sqrt(2.0 / math.pi)) - 1e-12
+
+
+def test_expected_abs_without_noise_is_abs():
+    np.testing.assert_allclose(rp.expected_abs(np.array([-2.0, 0.0, 3.0]), 0.0), [2.0, 0.0, 3.0])
+
+
+@pytest.fixture(scope='module')
+def quick_runs():
+    p = PlantParams()
+    nom = nominal_model(p)
+    runs = {row: run_controller(rp._law(row), rp.GAINS[row], p, QUICK_STEP, seed=0, nominal=nom,
+                                deadband=rp.DEADBAND, rate_filter=rp.RATE_FILTER)
+            for row in ('afsmc', 'pid_tuned')}
+    return runs
+
+
+def test_no_row_beats_the_limit(quick_runs):
+    lim = rp.step_limit(QUICK_STEP, seeds=1)
+    assert 0.0 < lim['noise_floor'] < lim['mean_abs_error']
+    assert 0.010 < lim['rise_time'] < 0.04  # the open valve fills the chamber in about 20 ms
+    np.testing.assert_allclose(lim['noise_floor'], 0.1 * math.sqrt(2.0 / math.pi), rtol=0.1)
+    for row, res in quick_runs.items():
+        assert res.mean_abs_error()[0] > lim['mean_abs_error'], row
+
+
+def test_bound_lies_between_the_limit_and_its_starts(quick_runs):
+    starts = {row: res.command[:, 0] for row, res in quick_runs.items()}
+    b = rp.step_bound(starts, QUICK_STEP, maxiter=25)
+    lim = rp.step_limit(QUICK_STEP, seeds=3)
+    # the bound must stop the force with the valve, the limit does not: never below it (the
+    # limit's noise floor is the draws' mean |n|, the bound's its expectation: 1 % apart at most)
+    assert b['mean_abs_error'] > 0.99 * lim['mean_abs_error']
+    assert set(b['start_cost']) == set(starts) and b['start'] in starts
+    assert b['mean_abs_error'] < min(b['start_cost'].values())
+    # the open-loop replay of a row's own commands scores near its closed loop (noise aside)
+    for row, res in quick_runs.items():
+        assert b['start_cost'][row] == pytest.approx(res.mean_abs_error()[0], rel=0.1), row
+    u = np.asarray(b['commands'])
+    assert u.shape == (60,) and np.all((u >= 0.0) & (u <= 10.0))
+    assert len(b['force']) == 61 and b['horizon'] == pytest.approx(0.06)
+
+
+def test_bound_rescores_its_own_commands():
+    bang = np.r_[np.full(19, 10.0), np.full(100, 5.8)]
+    b = rp.step_bound({'bang': bang}, QUICK_STEP, maxiter=0)  # no search: the start itself
+    again = rp.step_bound({'found': b['commands']}, QUICK_STEP, maxiter=0)
+    assert b['mean_abs_error'] == pytest.approx(b['start_cost']['bang'], rel=1e-12)
+    assert again['mean_abs_error'] == pytest.approx(b['mean_abs_error'], rel=1e-12)
+    # holding full supply past the setpoint overshoots: the search must improve on it
+    full = rp.step_bound({'full': np.full(100, 10.0)}, QUICK_STEP, maxiter=15)
+    assert full['mean_abs_error'] < 0.8 * full['start_cost']['full']
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    ({'starts': {}}, 'at least one start'),
+    ({'starts': {'short': np.full(10, 10.0)}}, "start 'short' must hold at least 60"),
+    ({'starts': {'a': np.full(100, 10.0)}, 'experiment': SINE}, 'step experiment'),
+    ({'starts': {'a': np.full(100, 10.0)}, 'horizon': 0.0}, 'horizon must span'),
+])
+def test_bound_refuses_bad_input(kwargs, match):
+    kwargs.setdefault('experiment', QUICK_STEP)
+    with pytest.raises(ValueError, match=match):
+        rp.step_bound(**kwargs)
