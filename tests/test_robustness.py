@@ -258,6 +258,7 @@ def test_cli_json_has_the_per_set_tables(tmp_path, capsys):
     rob = json.loads(out.read_text())['robustness']
     with np.load(data) as d:
         assert {f'{s}/mae/{r}' for s in ('wear', 'combined') for r in rp.ROWS} <= set(d.files)
+        assert d['combined/floor'].shape == (4,)
         e = d['combined/mae/afsmc']
         assert e.shape == (4,) and np.all(np.isfinite(e))
         np.testing.assert_array_equal(d['wear/factor/wear_rate_m_s'],
@@ -278,8 +279,12 @@ def test_cli_json_has_the_per_set_tables(tmp_path, capsys):
         assert {'ranges', 'infeasible', 'seed', 'experiment'} <= set(t)
     np.testing.assert_allclose(rob['afsmc_beats']['adrc'],
                                rob['sets']['combined']['paired']['adrc']['beats'])
-    assert 'mae' not in rob and 'mae_by_set' not in rob
+    assert 'mae' not in rob and 'mae_by_set' not in rob and 'floor_by_set' not in rob
+    assert rob['floor']['median'] <= rob['floor']['p95']
+    for t in rob['sets'].values():
+        assert t['floor']['median'] >= NOISE_FLOOR - 1e-9
     text = capsys.readouterr().out
+    assert "Robustness set 'wear'" in text and 'full-supply envelope' in text
     assert "Robustness set 'wear'" in text and "Robustness set 'combined'" in text
 
 
@@ -306,3 +311,33 @@ def test_summary_adds_the_feasible_plants_apart():
     assert 'feasible' not in rb.summarise_set(rb.PlantSet('y', (BASE,) * 3),
                                               {k: v[:3] for k, v in mae.items()}, SINE,
                                               resamples=200)
+
+
+# error floor -----------------------------------------------------------------------------------
+NOISE_FLOOR = 0.1 * math.sqrt(2.0 / math.pi)
+
+
+def test_error_floor_of_the_step_is_its_physical_limit():
+    """From rest the envelope is the open valve's rise: the floor is step_limit's figure."""
+    fl = rb.error_floor(rb.PlantSet('x', (BASE,)), STEP)
+    lim = rp.step_limit(STEP, seeds=5)
+    assert fl.shape == (1,)
+    assert fl[0] == pytest.approx(lim['mean_abs_error'], rel=0.01)  # noise: expectation vs draws
+
+
+def test_error_floor_counts_only_the_noise_where_the_envelope_clears_the_reference():
+    low = BASE.replace(p_supply=4.5e5)  # the open valve's force stays below the 130 N peak
+    s = rb.PlantSet('x', (BASE, low))
+    fl = rb.error_floor(s, SINE)
+    assert fl[0] == pytest.approx(NOISE_FLOOR, abs=1e-3)  # the start at 70 N: a hair of gap
+    assert fl[1] > NOISE_FLOOR + 0.5
+    # every law stays above its plant's floor (the floor is an expectation: 1 % of noise margin)
+    ctrl = {row: (rp._law(row), rp.GAINS[row]) for row in ('afsmc', 'pid_tuned', 'adrc')}
+    mae = rb.run_set(s, ctrl, SINE, deadband=rp.DEADBAND, rate_filter=rp.RATE_FILTER)
+    for row, e in mae.items():
+        assert np.all(e > 0.99 * fl), (row, e, fl)
+    t = rb.summarise_set(s, mae, SINE, resamples=200, floor=fl)
+    assert t['floor']['above_noise'] == 1
+    assert t['floor']['median'] == pytest.approx(np.median(fl))
+    with pytest.raises(ValueError, match='floor must hold one value per plant'):
+        rb.summarise_set(s, mae, SINE, resamples=200, floor=fl[:1])

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from flap_force_control.harness import SINE, STEP, nominal_model, run_controller
+from flap_force_control.metrics import expected_abs
 from flap_force_control.tools import reproduce_paper as rp
 from flap_force_sim.params import PlantParams
 
@@ -17,13 +18,13 @@ QUICK_STEP = replace(STEP, duration=0.5, settle_time=0.25)
 @pytest.mark.parametrize('e', [-3.0, -0.2, 0.0, 0.07, 1.5])
 def test_expected_abs_is_the_folded_normal_mean(e, sigma):
     n = np.random.default_rng(0).standard_normal(400_000) * sigma
-    np.testing.assert_allclose(rp.expected_abs(e, sigma), np.mean(np.abs(e + n)),
+    np.testing.assert_allclose(expected_abs(e, sigma), np.mean(np.abs(e + n)),
                                rtol=4e-3, atol=4e-4)
-    assert rp.expected_abs(e, sigma) >= max(abs(e), sigma * math.sqrt(2.0 / math.pi)) - 1e-12
+    assert expected_abs(e, sigma) >= max(abs(e), sigma * math.sqrt(2.0 / math.pi)) - 1e-12
 
 
 def test_expected_abs_without_noise_is_abs():
-    np.testing.assert_allclose(rp.expected_abs(np.array([-2.0, 0.0, 3.0]), 0.0), [2.0, 0.0, 3.0])
+    np.testing.assert_allclose(expected_abs(np.array([-2.0, 0.0, 3.0]), 0.0), [2.0, 0.0, 3.0])
 
 
 @pytest.fixture(scope='module')

@@ -49,6 +49,7 @@ import numpy as np
 
 __all__ = [
     'RATE_ESTIMATE_INTERVALS',
+    'expected_abs',
     'TrackingMetricsResult',
     'tracking_metrics',
     'chattering_tv',
@@ -176,6 +177,22 @@ def combine_metrics(errors: 'TrackingMetricsResult',
 # --------------------------------------------------------------------------------------
 # input checking
 # --------------------------------------------------------------------------------------
+def expected_abs(e, sigma: float):
+    """``E|e + n|`` for ``n ~ N(0, sigma^2)`` (the folded normal's mean) [N], vectorised.
+
+    ``sigma sqrt(2/pi) exp(-e^2 / (2 sigma^2)) + e erf(e / (sigma sqrt 2))``: the mean |error|
+    the metric sees, in expectation over the sensor noise, of a sample whose noise-free error
+    is ``e``. It is at least ``max(|e|, sigma sqrt(2/pi))``.
+    """
+    from scipy.special import erf  # scipy is imported lazily in this module
+
+    e = np.asarray(e, dtype=float)
+    if sigma <= 0.0:
+        return np.abs(e)
+    return (sigma * math.sqrt(2.0 / math.pi) * np.exp(-0.5 * (e / sigma) ** 2)
+            + e * erf(e / (sigma * math.sqrt(2.0))))
+
+
 def _as_1d(name: str, x, n: Optional[int] = None, dtype=float) -> np.ndarray:
     arr = np.asarray(x, dtype=dtype)
     if arr.ndim == 0:

@@ -45,9 +45,12 @@ PneumaticPlant` that sets the mean supply pressure at the start of each control 
 (``set_supply_pressure``; a staircase of 1 ms steps, at most 0.4 mbar each); the plant code
 itself is unchanged. Wear and ripple are the plant's own terms.
 
-A plant whose force ceiling ``S_q (P_s(t) - P_atm) - F_s`` falls below the reference at some
-instant cannot follow it (no law can); :func:`force_ceiling_ok` flags those and the tables count
-them (``infeasible``), so that their share of the "beats" figures can be judged.
+A plant whose static force ceiling ``S_q (P_s(t) - P_atm) - F_s`` falls below the reference
+at some instant is hard to follow: :func:`force_ceiling_ok` flags those and the tables count
+them (``infeasible``), so that their share of the "beats" figures can be judged. That is not
+proof that no law can follow them (a closed valve holds the chamber's pressure through a dip of
+the supply). :func:`error_floor` is the dynamic version: per plant, the mean |e| left when the
+force is at its full-supply envelope, a floor for every law, reported as each set's ``floor``.
 """
 
 from __future__ import annotations
@@ -73,6 +76,7 @@ __all__ = [
     'perturbed_plants',
     'plant_set',
     'force_ceiling_ok',
+    'error_floor',
     'bootstrap_ci',
     'paired_comparison',
     'run_set',
@@ -381,6 +385,53 @@ def force_ceiling_ok(pset: PlantSet, experiment: Experiment, dt: float = 1e-3) -
     return ok
 
 
+def error_floor(pset: PlantSet, experiment: Experiment, *, dt: float = 1e-3,
+                dt_sim: float = 5e-5) -> np.ndarray:
+    r"""Mean |e| per plant that no law can go below where the force cannot reach the reference.
+
+    The valve is held fully open (``u_max``) from the experiment's start: the chamber then
+    fills as fast as it can at every instant, so its pressure, and the force, is the highest the
+    plant reaches at that instant with any command (the envelope ``F_env``; the pneumatics fill
+    faster the wider the valve opens). Wherever the reference lies above that envelope no law
+    closes the gap; elsewhere the metric still sees the sensor noise:
+
+    .. math::
+
+        \mathrm{floor} = \frac{1}{K} \sum_k E\,|\max(r_k - F_{env}(t_k), 0) + n_k|
+
+    (:func:`~flap_force_control.metrics.expected_abs`, the noise's expectation). Below the
+    envelope the floor counts the noise only, as though the force were held exactly: a floor,
+    not a figure any law reaches (holding the chamber full at one peak and empty at the next
+    trough is not free). The same plants, supply drift and ripple as :func:`run_set` (the
+    noise draws do not matter: the noise-free force is used).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The floor per plant [N]; ``sigma sqrt(2/pi)`` (0.080 N for 0.1 N RMS noise) where the
+        envelope clears the reference all run.
+    """
+    from .metrics import expected_abs
+
+    plant = _make_plant(pset, experiment, 0, dt_sim)
+    if experiment.start_force > 0:  # as harness.simulate
+        plant.reset(force=experiment.start_force)
+    else:
+        plant.reset(gap=0.0)
+    steps = int(round(experiment.duration / dt))
+    r, _, _ = reference(experiment, np.arange(steps) * dt)
+    u = np.array([p.u_max for p in pset.params], dtype=float)
+    sigma = np.array([p.sensor_noise_rms for p in pset.params], dtype=float)
+    bias = np.array([p.sensor_bias for p in pset.params], dtype=float)
+    total = np.zeros(pset.n)
+    for k in range(steps):
+        gap = np.maximum(r[k] - plant.state[:, 5] - bias, 0.0)
+        total += (expected_abs(gap, float(sigma[0])) if np.all(sigma == sigma[0])
+                  else [float(expected_abs(g, s)) for g, s in zip(gap, sigma, strict=True)])
+        plant.step(u, dt)
+    return total / steps
+
+
 def run_set(
     pset: PlantSet,
     controllers: Mapping[str, tuple[str, Any]],
@@ -528,8 +579,12 @@ def paired_comparison(mae: Mapping[str, np.ndarray], reference_row: str = 'afsmc
 
 def summarise_set(pset: PlantSet, mae: Mapping[str, np.ndarray], experiment: Experiment, *,
                   reference_row: str = 'afsmc', resamples: int = 2000, confidence: float = 0.95,
-                  seed: int = 0) -> dict:
+                  seed: int = 0, floor: np.ndarray | None = None) -> dict:
     """Table of one set: rows' median/mean/p95 (with interval) and the paired comparison.
+
+    ``floor`` (optional, :func:`error_floor` per plant [N]) adds ``"floor": {"median", "mean",
+    "p95", "p95_ci", "above_noise"}`` (the last: plants whose floor exceeds the noise's by
+    more than 1 mN, i.e. where the envelope falls below the reference).
 
     Returns
     -------
@@ -554,6 +609,14 @@ def summarise_set(pset: PlantSet, mae: Mapping[str, np.ndarray], experiment: Exp
         'rows': rows,
         'paired': paired_comparison(mae, reference_row, confidence=confidence, index=index),
     }
+    if floor is not None:
+        fl = np.asarray(floor, dtype=float)
+        if fl.shape != (n,):
+            raise ValueError(f'floor must hold one value per plant ({n}), got shape {fl.shape}')
+        p, lo, hi = bootstrap_ci(fl, _p95, confidence=confidence, index=index)
+        noise = min(pr.sensor_noise_rms for pr in pset.params) * math.sqrt(2.0 / math.pi)
+        out['floor'] = {'median': float(np.median(fl)), 'mean': float(np.mean(fl)), 'p95': p,
+                        'p95_ci': [lo, hi], 'above_noise': int(np.sum(fl > noise + 1e-3))}
     if 0 < np.sum(ok) < n:  # the same statistics on the plants that can follow the reference
         sub = {row: np.asarray(e, dtype=float)[ok] for row, e in mae.items()}
         m = int(np.sum(ok))
@@ -589,15 +652,16 @@ def study(
     Returns
     -------
     dict
-        ``{name: {"table": summarise_set(...), "mae": {row: ndarray}, "set": PlantSet}}`` in the
-        order of ``sets``.
+        ``{name: {"table": summarise_set(...), "mae": {row: ndarray}, "set": PlantSet,
+        "floor": ndarray}}`` (:func:`error_floor` per plant) in the order of ``sets``.
     """
     out = {}
     for name in sets:
         pset = plant_set(name, n, seed)
         mae = run_set(pset, controllers, experiment, seed=seed, nominal=nominal,
                       deadband=deadband, rate_filter=rate_filter, progress=progress)
+        floor = error_floor(pset, experiment)
         out[name] = {'table': summarise_set(pset, mae, experiment, resamples=resamples,
-                                            confidence=confidence, seed=seed),
-                     'mae': mae, 'set': pset}
+                                            confidence=confidence, seed=seed, floor=floor),
+                     'mae': mae, 'set': pset, 'floor': floor}
     return out

@@ -19,7 +19,8 @@ of using the cached gains), ``--robustness N`` (the robustness study of
 :mod:`flap_force_control.robustness`: N >= 200 plants per set, every row on the same plants,
 paired comparisons with bootstrap 95 % intervals), ``--robustness-sets all|NAME,...`` (which
 sets: pneumatic, curvature, wear, supply, combined = the full set), ``--robustness-seed S``,
-``--bootstrap B`` (resamples), ``--robustness-data FILE`` (every plant's figures, .npz),
+``--bootstrap B`` (resamples), ``--robustness-data FILE`` (every plant's figures and error
+floor, .npz),
 ``--tune-afsmc`` (the same for AFSMC's adaptation gains),
 ``--tune-adrc`` (the same for ADRC's bandwidths and b0 scale), ``--quick`` (short runs for
 tests). Progress goes to stderr.
@@ -58,7 +59,7 @@ from flap_force_control.harness import (
     reference,
     run_controller,
 )
-from flap_force_control.metrics import tracking_metrics
+from flap_force_control.metrics import expected_abs, tracking_metrics
 from flap_force_control.robustness import PERTURBED, perturbed_plants
 from flap_force_sim.params import PlantParams
 from flap_force_sim.plant import PneumaticPlant
@@ -73,7 +74,6 @@ __all__ = [
     'run_experiments',
     'step_limit',
     'step_bound',
-    'expected_abs',
     'tune_pid',
     'tune_afsmc',
     'tune_adrc',
@@ -292,22 +292,6 @@ def step_limit(experiment: Experiment = STEP, seeds: int = 5, params: PlantParam
     return {k: float(np.mean([p[k] for p in per])) for k in per[0]}
 
 
-def expected_abs(e, sigma: float):
-    """``E|e + n|`` for ``n ~ N(0, sigma^2)`` (the folded normal's mean) [N], vectorised.
-
-    ``sigma sqrt(2/pi) exp(-e^2 / (2 sigma^2)) + e erf(e / (sigma sqrt 2))``: the mean |error|
-    the metric sees, in expectation over the sensor noise, of a sample whose noise-free error
-    is ``e``. It is at least ``max(|e|, sigma sqrt(2/pi))``.
-    """
-    from scipy.special import erf
-
-    e = np.asarray(e, dtype=float)
-    if sigma <= 0.0:
-        return np.abs(e)
-    return (sigma * math.sqrt(2.0 / math.pi) * np.exp(-0.5 * (e / sigma) ** 2)
-            + e * erf(e / (sigma * math.sqrt(2.0))))
-
-
 def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams | None = None,
                horizon: float = 0.06, dt: float = 1e-3, dt_sim: float = 5e-5,
                maxiter: int = 200) -> dict:
@@ -325,13 +309,13 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
                + (K - N - 1)\,\sigma\sqrt{2/\pi}\Big),
 
     ``F_m`` the noise-free sensor force, ``b`` the sensor bias, ``n_k`` the sensor noise
-    (:func:`expected_abs`) and the force taken as held exactly after the horizon. That is what
-    an open-loop controller knowing this plant exactly would score: no sensor noise enters an
-    open-loop force, and the expectation over the noise replaces the seeds. L-BFGS-B
-    (scipy) within the command limits, from each of ``starts`` (the rows' own step commands
-    are the natural ones), gradient by forward differences (0.01 V) on a batch of plants. A
-    local search: the figure is the best sequence found, an upper estimate of the best that
-    exists, not a lower bound.
+    (:func:`~flap_force_control.metrics.expected_abs`) and the force taken as held exactly after
+    the horizon. That is what an open-loop controller knowing this plant exactly would score:
+    no sensor noise enters an open-loop force, and the expectation over the noise replaces the
+    seeds. L-BFGS-B (scipy) within the command limits, from each of ``starts`` (the rows' own
+    step commands are the natural ones), gradient by forward differences (0.01 V) on a batch
+    of plants. A local search: the figure is the best sequence found, an upper estimate of the
+    best that exists, not a lower bound.
 
     Parameters
     ----------
@@ -560,8 +544,10 @@ def robustness(n: int, seed: int = 0, experiment: Experiment = SINE, quick: bool
         likewise, ``"mae": {row: list}`` and ``"factors"`` (the (n, 7) list of the pneumatic
         factors for that set, else a dict of lists). Besides: ``"sets": {name: table}``
         (:func:`~flap_force_control.robustness.summarise_set`, with bootstrap intervals),
-        ``"bootstrap"`` (its settings), ``"mae_by_set": {set: {row: list}}`` and
-        ``"factors_by_set": {set: {name: array}}``.
+        ``"bootstrap"`` (its settings), ``"mae_by_set": {set: {row: list}}``,
+        ``"factors_by_set": {set: {name: array}}``, ``"floor"`` (the headline set's
+        :func:`~flap_force_control.robustness.error_floor`: median, p95, mean, above_noise) and
+        ``"floor_by_set": {set: list}``.
     """
     gains = {**GAINS, **(gains or {})}
     if quick:
@@ -584,6 +570,7 @@ def robustness(n: int, seed: int = 0, experiment: Experiment = SINE, quick: bool
     out['afsmc_beats_ci'] = {row: paired[row]['beats_ci'] for row in ROWS if row != 'afsmc'}
     out['adrc_beats'] = {row: float(np.mean(mae['adrc'] < mae[row]))
                          for row in ROWS if row != 'adrc'}
+    out['floor'] = {k: table['floor'][k] for k in ('median', 'p95', 'mean', 'above_noise')}
     out['sets'] = {name: r['table'] for name, r in res.items()}
     out['bootstrap'] = {'resamples': int(resamples), 'confidence': 0.95,
                         'method': 'percentile; plants resampled with replacement (seeded numpy)'}
@@ -596,6 +583,7 @@ def robustness(n: int, seed: int = 0, experiment: Experiment = SINE, quick: bool
     out['factors_by_set'] = {name: dict(r['set'].factors) for name, r in res.items()}
     out['mae_by_set'] = {name: {row: r['mae'][row].tolist() for row in ROWS}
                         for name, r in res.items()}
+    out['floor_by_set'] = {name: r['floor'].tolist() for name, r in res.items()}
     return out
 
 
@@ -643,6 +631,11 @@ def _robustness_report(rob: dict) -> str:
                    if math.isfinite(md) else '[-]')
             lines.append(left + f" {100 * p['beats']:11.1f} % {_ci(p['beats_ci']):>14s} "
                          f'{mds:>22s} {mci:>16s}')
+        fl = t.get('floor')
+        if fl is not None:
+            lines.append(f"  {'floor':10s} {fl['median']:7.3f} {fl['mean']:7.3f} {fl['p95']:7.3f} "
+                         f"{_ci(fl['p95_ci']):>14s}      |  (no law below it: the force at its "
+                         f"full-supply envelope; above the noise on {fl['above_noise']} plants)")
         f = t.get('feasible')
         if f is not None:
             lines.append(f"  on the {f['plants']} plants whose ceiling clears the reference: "
@@ -794,7 +787,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help='bootstrap resamples of the 95 %% intervals (default 2000, >= 100)')
     ap.add_argument('--robustness-data', metavar='FILE',
                     help="write every plant's mean |e| per set and row, and the drawn values, "
-                         'as a numpy .npz (keys "<set>/mae/<row>", "<set>/factor/<name>")')
+                         'and the error floor as a numpy .npz (keys "<set>/mae/<row>", '
+                         '"<set>/factor/<name>", "<set>/floor")')
     ap.add_argument('--robustness-experiment', choices=('sine', 'step'), default='sine')
     ap.add_argument('--quick', action='store_true', help='short runs (tests, smoke checks)')
     args = ap.parse_args(argv)
@@ -851,6 +845,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   for row, e in rows.items()}
         arrays.update({f'{name}/factor/{k}': np.asarray(v)
                        for name, f in rob['factors_by_set'].items() for k, v in f.items()})
+        arrays.update({f'{name}/floor': np.asarray(v) for name, v in rob['floor_by_set'].items()})
         np.savez_compressed(args.robustness_data, **arrays)
         _eprint(f'wrote {args.robustness_data}')
     if args.plots:
@@ -869,7 +864,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
         if rob is not None:
             doc['robustness'] = {k: v for k, v in rob.items()
-                                 if k not in ('mae', 'factors', 'mae_by_set', 'factors_by_set')}
+                                 if k not in ('mae', 'factors', 'mae_by_set', 'factors_by_set',
+                                              'floor_by_set')}
         with open(args.json, 'w', encoding='utf-8') as fh:
             json.dump(_clean(doc), fh, indent=2, allow_nan=False)
         _eprint(f'wrote {args.json}')
