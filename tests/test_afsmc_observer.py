@@ -89,7 +89,8 @@ def test_zero_steady_error_under_a_wrong_g_and_a_disturbance(g_ratio):
     rec = _ideal_loop(on, plant_f, _b(NOMINAL, g_ratio), 30.0, 1.5, x0=(25.0, 0.0))
     assert abs(rec['x'][-1, 0] - 30.0) < 1e-6
     assert np.max(np.abs(rec['x'][-200:, 0] - 30.0)) < 1e-5
-    off = make_controller('afsmc', AFSMCConfig(**FIXED), NOMINAL, deadband=FREE)
+    off = make_controller('afsmc', AFSMCConfig(observer_bandwidth=0.0, **FIXED), NOMINAL,
+                          deadband=FREE)
     rec0 = _ideal_loop(off, plant_f, _b(NOMINAL, g_ratio), 30.0, 1.5, x0=(25.0, 0.0))
     assert abs(rec0['x'][-1, 0] - 30.0) > 0.1
 
@@ -100,12 +101,12 @@ def test_observer_is_fed_the_applied_effort_and_d_acts_only_inside_the_region():
     ``x'' = -1e4 x - 200 x' + g u`` with f_nom = 0 in the model: the residual is the plant's
     drift. Effort limited to +-0.05 V (holds at most 1.3 N), target 80 N: out of reach. |s| is
     far above ``adapt_limit`` all along, so the estimate does not act (the law reports
-    ``f_hat`` 0, the fuzzy model's) although the observer runs.
+    ``f_hat`` 0, the fuzzy model's) although the observer runs (``observer_restart`` off).
     """
     f = lambda x, v: -1.0e4 * x - 200.0 * v  # noqa: E731
     db = {**FREE, 'command_min': -0.05, 'command_max': 0.05}
-    ctrl = make_controller('afsmc', AFSMCConfig(observer_bandwidth=300.0, **FIXED), ZERO_F,
-                           deadband=db)
+    ctrl = make_controller('afsmc', AFSMCConfig(observer_bandwidth=300.0, observer_restart=False,
+                                                **FIXED), ZERO_F, deadband=db)
     rec = _ideal_loop(ctrl, f, _b(ZERO_F), 80.0, 0.4)
     sat = rec['t'] > 0.2
     assert np.all(rec['u'][sat] == pytest.approx(0.05))
@@ -117,15 +118,46 @@ def test_observer_is_fed_the_applied_effort_and_d_acts_only_inside_the_region():
     assert out.f_hat == ctrl.z3 and out.f_hat < -1e4
 
 
-def test_off_by_default_and_the_law_unchanged_when_off():
-    assert AFSMCConfig().observer_bandwidth == 0.0
-    a = make_controller('afsmc', {}, NOMINAL)
+def test_observer_restarts_from_the_measurement_outside_the_region():
+    """Default ``observer_restart``: through the reaching phase the observer holds the measurement.
+
+    The same out-of-reach loop as above: after every update (|s| above ``adapt_limit``) the
+    observer is at ``z1 = y``, ``z2 = y'``, ``z3 = 0``, so it enters the region fresh; the first
+    update inside runs one observer step from there and the law uses that estimate.
+    """
+    f = lambda x, v: -1.0e4 * x - 200.0 * v  # noqa: E731
+    db = {**FREE, 'command_min': -0.05, 'command_max': 0.05}
+    cfg = AFSMCConfig(observer_bandwidth=300.0, **FIXED)
+    assert cfg.observer_restart
+    ctrl = make_controller('afsmc', cfg, ZERO_F, deadband=db)
+    rec = _ideal_loop(ctrl, f, _b(ZERO_F), 80.0, 0.4)
+    assert np.all(rec['z3'] == 0.0) and np.all(rec['fh'] == 0.0)
+    x_last, v_last = rec['x'][-1]
+    assert (ctrl.z1, ctrl.z2) == (x_last, v_last)
+    out = ctrl.update(x_last, 0.0, x_last + 0.5, 0.0, 0.0, 1e-3)  # inside the region
+    assert out.f_hat == ctrl.z3 != 0.0
+    assert abs(ctrl.z3) < 0.1 * abs(f(x_last, 0.0))  # one step from 0, not the held residual
+
+
+def test_on_by_default_and_off_gives_the_law_without_it():
+    """Default: observer 50 rad/s with the gated composite law; observer 0 alone: the plain law.
+
+    With the observer off the composite gain has nothing to act on, so ``observer_bandwidth
+    0`` gives the same commands as also setting ``composite_gain`` 0 (the paper's law).
+    """
+    c = AFSMCConfig()
+    assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max) == (50.0, 5.6e-4, 0.72)
+    a = make_controller('afsmc', {'observer_bandwidth': 0.0, 'composite_gain': 0.0}, NOMINAL)
     b = make_controller('afsmc', {'observer_bandwidth': 0.0}, NOMINAL)
+    on = make_controller('afsmc', {}, NOMINAL)
+    differ = False
     for k in range(30):
         oa = a.update(30.0 + k, 100.0, 35.0, 10.0, 0.0, 1e-3)
         ob = b.update(30.0 + k, 100.0, 35.0, 10.0, 0.0, 1e-3)
         assert oa == ob
-    assert a.disturbance is None
+        differ |= on.update(30.0 + k, 100.0, 35.0, 10.0, 0.0, 1e-3) != oa
+    assert a.disturbance is None and b.disturbance is None and on.disturbance is not None
+    assert differ
 
 
 def test_start_and_reset():
@@ -262,7 +294,7 @@ def test_composite_term_left_out_above_the_effort_limit():
     d = -2.0e4
     base = dict(r1=2.0e4, r2=0.0, sigma=0.0, dead_zone=0.0, observer_bandwidth=60.0)
     end = {}
-    for name, kw in (('plain', {}), ('gated', {'composite_gain': 0.01,
+    for name, kw in (('plain', {'composite_gain': 0.0}), ('gated', {'composite_gain': 0.01,
                                                'composite_effort_max': 0.05}),
                      ('open', {'composite_gain': 0.01, 'composite_effort_max': 1.0})):
         ctrl = make_controller('afsmc', AFSMCConfig(**base, **kw), ZERO_F, deadband=FREE)
@@ -292,7 +324,6 @@ def test_validate_refuses_bad_bandwidths_with_a_reason(value, words):
 @pytest.mark.parametrize('kw, words', [
     ({'composite_gain': -1e-3, 'observer_bandwidth': 60.0}, 'composite_gain must be >= 0'),
     ({'composite_gain': math.nan, 'observer_bandwidth': 60.0}, 'composite_gain must be finite'),
-    ({'composite_gain': 1e-3}, 'composite_gain > 0 needs the disturbance observer'),
     ({'composite_effort_max': 0.0}, 'composite_effort_max must be > 0'),
     ({'composite_effort_max': -1.0}, 'composite_effort_max must be > 0'),
     ({'composite_effort_max': math.nan}, 'composite_effort_max must be > 0'),
@@ -305,11 +336,13 @@ def test_validate_refuses_bad_composite_gains_with_a_reason(kw, words):
 
 def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_bandwidth']
-    assert spec.unit == 'rad/s' and spec.default == 0.0
+    assert spec.unit == 'rad/s' and spec.default == 50.0
     assert spec.min == 0.0 and spec.max >= 1e3
     assert 'observer' in spec.description and '0: off' in spec.description
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
-    assert spec.unit == 's' and spec.default == 0.0 and spec.min == 0.0
+    assert spec.unit == 's' and spec.default == 5.6e-4 and spec.min == 0.0
+    (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_restart']
+    assert spec.default is True and 'adaptation region' in spec.description
 
 
 # --------------------------------------------------------------------------- long hold

@@ -238,6 +238,7 @@ def _ideal_plant_run(law, dt=1e-3, t_end=3.0):
         separate_g=False,
         freeze_when_limited=False,
         sigma=0.0,   # the Lyapunov argument is the unmodified law's (the leak pulls V down)
+        observer_bandwidth=0.0,  # and without the disturbance observer
         law=law,
         centres_1=centres,
         widths_1=[0.3],
@@ -355,6 +356,7 @@ def _track_pendulum(law, t_end=15.0, dt=1e-3):
         dead_zone=0.0,
         adapt_limit=math.inf,
         law=law,
+        observer_bandwidth=0.0,  # the paper's example with the paper's law
         separate_g=False,
         freeze_when_limited=False,
         centres_1=c6,

@@ -63,14 +63,19 @@ at ``exp(-w_o h)``), with ``u_a`` the applied (limited) effort of the previous u
 running): a plant pressed against its force ceiling (the supply cannot give more force, the
 valve fully open) makes ``z_3`` large and negative, and applied after the peak it would hold
 the valve open for as long as ``z_3`` takes to recover (measured: 2.5x the error on such
-plants). The adaptive laws are unchanged (driven by ``s``). Start: ``z_1 = y``,
+plants). With ``observer_restart`` (default) the observer also restarts from the measurement
+(``z_1 = y``, ``z_2 = y'``, ``z_3 = 0``) at every update outside the region, so it enters the
+region fresh instead of holding what it made of the reaching phase (measured on the 60 N step:
+0.525 instead of 0.530 N mean |e|, TV 17.6 instead of 18.05 V/s; the sine does not leave the
+region). The adaptive laws are unchanged (driven by ``s``). Start: ``z_1 = y``,
 ``z_2 = y'``, ``z_3 = 0`` (the fuzzy model is the nominal one). Take-over: as ADRC's, the
 observer restarts from the measurement with ``z_3 = R - f_hat - g_hat u_prev``, so inside the
 adaptation region the law's first effort is the previous law's last one and the observer
 removes the offset at its own bandwidth; outside it (``d`` not acting) the offset is blended
 out over ``transfer_time`` as without the observer.
 
-Composite adaptation (``composite_gain`` ``k_c > 0`` [s], with the observer; 0 = off): the
+Composite adaptation (``composite_gain`` ``k_c > 0`` [s]; 0 = off; it acts only while the
+observer is on, so ``observer_bandwidth = 0`` alone gives the paper's law): the
 adaptive laws are driven by ``s + k_c z_3`` instead of ``s`` (``z_3`` is the observer's
 estimate of the fuzzy model's prediction error), so the rule base also learns what the
 observer sees and the observer is left with less; the gate (dead zone, adaptation region,
@@ -141,7 +146,7 @@ class AFSMCConfig(SlidingModeConfig):
     ``switching = "sat"``).
     """
 
-    k: float = 3.9e3  # switching gain k [N/s^2]
+    k: float = 2.0e3  # switching gain k [N/s^2] (3.9e3 tuned without the observer)
     switching: str = 'sat'  # "sat" or "sgn"
     r1: float = 1.8e4  # adaptation gain of theta_f [1/s^2]
     r2: float = 4.3e4  # adaptation gain of theta_g [1/(s^2 V^2)]
@@ -171,13 +176,18 @@ class AFSMCConfig(SlidingModeConfig):
     transfer_time: float = 0.05  # bumpless-transfer blend-out time [s]
     # disturbance observer: an ESO on the measured force estimating d = x'' - f_hat - g_hat u,
     # added to the equivalent control; its three poles at -observer_bandwidth; 0: off
-    observer_bandwidth: float = 0.0  # [rad/s]
+    observer_bandwidth: float = 50.0  # [rad/s]; 0: the paper's law
+    # outside the adaptation region (the reaching phase, where its estimate is not used) the
+    # observer restarts from the measurement at every update (z1 = y, z2 = y', z3 = 0) and so
+    # starts afresh where the estimate comes into use; false: it runs on through the reaching
+    # phase and enters the region holding that transient's estimate
+    observer_restart: bool = True
     # composite adaptation: the adaptive laws driven by s + composite_gain * z3 (the observer's
-    # estimate of the model's prediction error) instead of s; needs the observer; 0: off
-    composite_gain: float = 0.0  # [s]
+    # estimate of the model's prediction error) instead of s; acts only with the observer; 0: off
+    composite_gain: float = 5.6e-4  # [s]
     # no composite term while the applied effort exceeds this (near the force ceiling the valve
     # is open wide and the force does not follow u: z3 holds that, not a model error) [V]
-    composite_effort_max: float = math.inf
+    composite_effort_max: float = 0.72
 
     def validate(self) -> str | None:
         r = first_reason(
@@ -204,15 +214,11 @@ class AFSMCConfig(SlidingModeConfig):
                 and self.composite_effort_max > 0):
             return ('composite_effort_max must be > 0 (may be inf), got '
                     f'{self.composite_effort_max!r}')
-        if self.composite_gain > 0.0 and not self.observer_bandwidth > 0.0:
-            return ('composite_gain > 0 needs the disturbance observer (observer_bandwidth > 0), '
-                    f'got composite_gain {self.composite_gain!r} with observer_bandwidth '
-                    f'{self.observer_bandwidth!r}')
         if self.inputs not in ('state', 'error'):
             return f"inputs must be 'state' or 'error', got {self.inputs!r}"
         if self.law not in ('corrected', 'printed'):
             return f"law must be 'corrected' or 'printed', got {self.law!r}"
-        for flag in ('separate_g', 'freeze_when_limited'):
+        for flag in ('separate_g', 'freeze_when_limited', 'observer_restart'):
             if not isinstance(getattr(self, flag), bool):
                 return f'{flag} must be true or false, got {getattr(self, flag)!r}'
         for cn, wn in (('centres_1', 'widths_1'), ('centres_2', 'widths_2')):
@@ -402,6 +408,11 @@ class AFSMCController(SlidingModeController):
         out, u_applied = self._finish(ops, u, e, de, s, f + d, g)
         self._acc = f + ops.where(u_applied >= 0.0, g_in, g_ex) * u_applied
         self._after(ops, s, u, u_applied, h)
+        if c.observer_restart:  # outside the region: start afresh from this measurement
+            outside = ops.abs(s) > c.adapt_limit
+            self.z1 = ops.where(outside, x, self.z1)
+            self.z2 = ops.where(outside, dx, self.z2)
+            self.z3 = ops.where(outside, 0.0 * self.z3, self.z3)
         return out
 
     def _model(self, ops, x, dx, e, de):
@@ -419,7 +430,7 @@ class AFSMCController(SlidingModeController):
         gate = (a > c.dead_zone) & (a <= c.adapt_limit)
         if c.freeze_when_limited:
             gate = gate & (u >= self._u_lo) & (u <= self._u_hi)
-        if self._kc > 0.0:  # composite: the observer's prediction error drives it as well
+        if self._kc > 0.0 and self._wo > 0.0:  # composite: the observer's error drives it too
             kc = ops.where(u_applied <= c.composite_effort_max, self._kc, 0.0)
             s = s + kc * self.z3
         self._adapt(ops, gate, s * h, u_applied, h)
