@@ -46,7 +46,7 @@
       transfer_time: 0.05                     # [s] range 0.0001..10.0
     afsmc:
       c1: 80.0                                # [1/s] range 0.01..10000.0
-      k: 2000.0                               # [N/s^2] range 0.0..100000000.0
+      k: 3000.0                               # [N/s^2] range 0.0..100000000.0
       tau: 200.0                              # [1/s] range 0.0..100000.0
       switching: "sat"                        # one of sat|sgn
       phi: 0.02                               # [-] range 1e-06..10.0
@@ -73,10 +73,10 @@
       composite_gain: 0.00056                 # [s] range 0.0..1.0
       composite_effort_max: 0.72              # [V] range 0.0..inf
     adrc:
-      wc: 557.0                               # [rad/s] range 0.1..100000.0
-      wo: 458.0                               # [rad/s] range 0.1..1000000.0
+      wc: 534.0                               # [rad/s] range 0.1..100000.0
+      wo: 444.0                               # [rad/s] range 0.1..1000000.0
       b0: 0.0                                 # [N/(s^2 V)] range 0.0..1000000000000.0
-      b0_scale: 5.61                          # [-] range 0.001..1000.0
+      b0_scale: 5.48                          # [-] range 0.001..1000.0
       discretisation: "zoh"                   # one of zoh|euler
       transfer_time: 0.0                      # [s] range 0.0..10.0
     valve:

@@ -52,7 +52,7 @@ smc_sat:  # SMC with sat(s/(phi S)), S = c1 * force_scale
   transfer_time: 0.05
 afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConfig defaults
   c1: 80.0
-  k: 2000.0
+  k: 3000.0
   tau: 200.0
   switching: sat
   phi: 0.02
@@ -80,9 +80,9 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConf
   composite_gain: 0.00056
   composite_effort_max: 0.72
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults
-  wc: 557.0
-  wo: 458.0
+  wc: 534.0
+  wo: 444.0
   b0: 0.0
-  b0_scale: 5.61
+  b0_scale: 5.48
   discretisation: zoh
   transfer_time: 0.0

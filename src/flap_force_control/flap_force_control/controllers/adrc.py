@@ -80,10 +80,10 @@ class ADRCConfig(ConfigMixin):
 
     # wc, wo, b0_scale: tuned on the simulated plant (reproduce_paper --tune-adrc, rounded;
     # docs/controllers.md)
-    wc: float = 557.0  # controller bandwidth w_c: kp = wc^2, kd = 2 wc [rad/s]
-    wo: float = 458.0  # observer bandwidth w_o: the three ESO poles at -wo [rad/s]
+    wc: float = 534.0  # controller bandwidth w_c: kp = wc^2, kd = 2 wc [rad/s]
+    wo: float = 444.0  # observer bandwidth w_o: the three ESO poles at -wo [rad/s]
     b0: float = 0.0  # fixed input gain for both ports [N/(s^2 V)]; 0: nominal g_intake/g_exhaust
-    b0_scale: float = 5.61  # factor on b0 (on both nominal gains when b0 = 0) [-]
+    b0_scale: float = 5.48  # factor on b0 (on both nominal gains when b0 = 0) [-]
     discretisation: str = 'zoh'  # ESO at the sample period: "zoh" (exact, current form), "euler"
     transfer_time: float = 0.0  # take-over: 0 puts the offset into z3; > 0 blends it out [s]
 

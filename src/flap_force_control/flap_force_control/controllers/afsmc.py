@@ -146,7 +146,7 @@ class AFSMCConfig(SlidingModeConfig):
     ``switching = "sat"``).
     """
 
-    k: float = 2.0e3  # switching gain k [N/s^2] (3.9e3 tuned without the observer)
+    k: float = 3.0e3  # switching gain k [N/s^2] (3.9e3 tuned without the observer)
     switching: str = 'sat'  # "sat" or "sgn"
     r1: float = 1.8e4  # adaptation gain of theta_f [1/s^2]
     r2: float = 4.3e4  # adaptation gain of theta_g [1/(s^2 V^2)]
