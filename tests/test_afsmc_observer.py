@@ -101,12 +101,13 @@ def test_observer_is_fed_the_applied_effort_and_d_acts_only_inside_the_region():
     ``x'' = -1e4 x - 200 x' + g u`` with f_nom = 0 in the model: the residual is the plant's
     drift. Effort limited to +-0.05 V (holds at most 1.3 N), target 80 N: out of reach. |s| is
     far above ``adapt_limit`` all along, so the estimate does not act (the law reports
-    ``f_hat`` 0, the fuzzy model's) although the observer runs (``observer_restart`` off).
+    ``f_hat`` 0, the fuzzy model's) although the observer runs (``observer_restart`` inf).
     """
     f = lambda x, v: -1.0e4 * x - 200.0 * v  # noqa: E731
     db = {**FREE, 'command_min': -0.05, 'command_max': 0.05}
-    ctrl = make_controller('afsmc', AFSMCConfig(observer_bandwidth=300.0, observer_restart=False,
-                                                **FIXED), ZERO_F, deadband=db)
+    ctrl = make_controller('afsmc', AFSMCConfig(observer_bandwidth=300.0,
+                                                observer_restart=math.inf, **FIXED), ZERO_F,
+                           deadband=db)
     rec = _ideal_loop(ctrl, f, _b(ZERO_F), 80.0, 0.4)
     sat = rec['t'] > 0.2
     assert np.all(rec['u'][sat] == pytest.approx(0.05))
@@ -118,17 +119,17 @@ def test_observer_is_fed_the_applied_effort_and_d_acts_only_inside_the_region():
     assert out.f_hat == ctrl.z3 and out.f_hat < -1e4
 
 
-def test_observer_restarts_from_the_measurement_outside_the_region():
-    """Default ``observer_restart``: through the reaching phase the observer holds the measurement.
+def test_observer_restarts_from_the_measurement_deep_in_the_reaching_phase():
+    """Default ``observer_restart`` (750 N/s): far out, the observer holds the measurement.
 
-    The same out-of-reach loop as above: after every update (|s| above ``adapt_limit``) the
+    The same out-of-reach loop as above (|s| about 6e3 N/s all along): after every update the
     observer is at ``z1 = y``, ``z2 = y'``, ``z3 = 0``, so it enters the region fresh; the first
     update inside runs one observer step from there and the law uses that estimate.
     """
     f = lambda x, v: -1.0e4 * x - 200.0 * v  # noqa: E731
     db = {**FREE, 'command_min': -0.05, 'command_max': 0.05}
     cfg = AFSMCConfig(observer_bandwidth=300.0, **FIXED)
-    assert cfg.observer_restart
+    assert cfg.observer_restart == 750.0
     ctrl = make_controller('afsmc', cfg, ZERO_F, deadband=db)
     rec = _ideal_loop(ctrl, f, _b(ZERO_F), 80.0, 0.4)
     assert np.all(rec['z3'] == 0.0) and np.all(rec['fh'] == 0.0)
@@ -137,6 +138,33 @@ def test_observer_restarts_from_the_measurement_outside_the_region():
     out = ctrl.update(x_last, 0.0, x_last + 0.5, 0.0, 0.0, 1e-3)  # inside the region
     assert out.f_hat == ctrl.z3 != 0.0
     assert abs(ctrl.z3) < 0.1 * abs(f(x_last, 0.0))  # one step from 0, not the held residual
+
+
+@pytest.mark.parametrize('restart, runs', [(750.0, True), (300.0, False), (math.inf, True)])
+def test_observer_runs_between_the_region_and_the_restart_threshold(restart, runs):
+    """|s| = 400 N/s: outside the region (300 N/s), inside the restart threshold (750 N/s).
+
+    There the observer runs (its estimate is not used); with the threshold at the region's edge
+    it restarts at every update instead.
+    """
+    ctrl = make_controller('afsmc', AFSMCConfig(observer_bandwidth=100.0, observer_restart=restart),
+                           NOMINAL)
+    for _ in range(5):
+        out = ctrl.update(50.0, 0.0, 55.0, 0.0, 0.0, 1e-3)  # s = 80 * (50 - 55) = -400 N/s
+        assert out.sliding_variable == pytest.approx(-400.0)
+    assert (ctrl.z3 != 0.0) == runs
+    assert (ctrl.z1 == 50.0 and ctrl.z2 == 0.0) != runs
+
+
+@pytest.mark.parametrize('kw, words', [
+    ({'observer_restart': 200.0}, 'observer_restart must be >= adapt_limit'),
+    ({'observer_restart': 900.0, 'adapt_limit': 1000.0}, 'adapt_limit 1000.0 N/s'),
+    ({'observer_restart': True}, 'observer_restart must be >= adapt_limit'),
+    ({'observer_restart': math.nan}, 'observer_restart must be >= adapt_limit'),
+])
+def test_validate_refuses_a_restart_inside_the_region(kw, words):
+    with pytest.raises(ValueError, match=words):
+        AFSMCConfig(**kw)
 
 
 def test_on_by_default_and_off_gives_the_law_without_it():
@@ -342,7 +370,8 @@ def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
     assert spec.unit == 's' and spec.default == 5.6e-4 and spec.min == 0.0
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_restart']
-    assert spec.default is True and 'adaptation region' in spec.description
+    assert spec.default == 750.0 and spec.unit == 'N/s' and spec.allow_inf
+    assert 'adapt_limit' in spec.description
 
 
 # --------------------------------------------------------------------------- long hold
