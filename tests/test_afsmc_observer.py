@@ -120,7 +120,7 @@ def test_observer_is_fed_the_applied_effort_and_d_acts_only_inside_the_region():
 
 
 def test_observer_restarts_from_the_measurement_deep_in_the_reaching_phase():
-    """Default ``observer_restart`` (750 N/s): far out, the observer holds the measurement.
+    """Default ``observer_restart`` (1: outside the region): the observer holds the measurement.
 
     The same out-of-reach loop as above (|s| about 6e3 N/s all along): after every update the
     observer is at ``z1 = y``, ``z2 = y'``, ``z3 = 0``, so it enters the region fresh; the first
@@ -129,7 +129,7 @@ def test_observer_restarts_from_the_measurement_deep_in_the_reaching_phase():
     f = lambda x, v: -1.0e4 * x - 200.0 * v  # noqa: E731
     db = {**FREE, 'command_min': -0.05, 'command_max': 0.05}
     cfg = AFSMCConfig(observer_bandwidth=300.0, **FIXED)
-    assert cfg.observer_restart == 750.0
+    assert cfg.observer_restart == 1.0
     ctrl = make_controller('afsmc', cfg, ZERO_F, deadband=db)
     rec = _ideal_loop(ctrl, f, _b(ZERO_F), 80.0, 0.4)
     assert np.all(rec['z3'] == 0.0) and np.all(rec['fh'] == 0.0)
@@ -140,12 +140,12 @@ def test_observer_restarts_from_the_measurement_deep_in_the_reaching_phase():
     assert abs(ctrl.z3) < 0.1 * abs(f(x_last, 0.0))  # one step from 0, not the held residual
 
 
-@pytest.mark.parametrize('restart, runs', [(750.0, True), (300.0, False), (math.inf, True)])
+@pytest.mark.parametrize('restart, runs', [(2.5, True), (1.0, False), (math.inf, True)])
 def test_observer_runs_between_the_region_and_the_restart_threshold(restart, runs):
-    """|s| = 400 N/s: outside the region (300 N/s), inside the restart threshold (750 N/s).
+    """|s| = 400 N/s: outside the region (300 N/s), inside a restart threshold of 2.5 x 300.
 
     There the observer runs (its estimate is not used); with the threshold at the region's edge
-    it restarts at every update instead.
+    (the default factor 1) it restarts at every update instead.
     """
     ctrl = make_controller('afsmc', AFSMCConfig(observer_bandwidth=100.0, observer_restart=restart),
                            NOMINAL)
@@ -157,10 +157,10 @@ def test_observer_runs_between_the_region_and_the_restart_threshold(restart, run
 
 
 @pytest.mark.parametrize('kw, words', [
-    ({'observer_restart': 200.0}, 'observer_restart must be >= adapt_limit'),
-    ({'observer_restart': 900.0, 'adapt_limit': 1000.0}, 'adapt_limit 1000.0 N/s'),
-    ({'observer_restart': True}, 'observer_restart must be >= adapt_limit'),
-    ({'observer_restart': math.nan}, 'observer_restart must be >= adapt_limit'),
+    ({'observer_restart': 0.5}, 'observer_restart must be >= 1'),
+    ({'observer_restart': -1.0}, r'a factor on adapt_limit.*got -1.0'),
+    ({'observer_restart': True}, 'observer_restart must be >= 1'),
+    ({'observer_restart': math.nan}, 'observer_restart must be >= 1'),
 ])
 def test_validate_refuses_a_restart_inside_the_region(kw, words):
     with pytest.raises(ValueError, match=words):
@@ -370,7 +370,7 @@ def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
     assert spec.unit == 's' and spec.default == 5.6e-4 and spec.min == 0.0
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_restart']
-    assert spec.default == 750.0 and spec.unit == 'N/s' and spec.allow_inf
+    assert spec.default == 1.0 and spec.min == 1.0 and spec.allow_inf
     assert 'adapt_limit' in spec.description
 
 

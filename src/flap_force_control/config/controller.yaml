@@ -69,7 +69,7 @@
       freeze_when_limited: true
       transfer_time: 0.05                     # [s] range 0.0001..10.0
       observer_bandwidth: 50.0                # [rad/s] range 0.0..100000.0
-      observer_restart: 750.0                 # [N/s] range 0.0..inf
+      observer_restart: 1.0                   # [-] range 1.0..inf
       composite_gain: 0.00056                 # [s] range 0.0..1.0
       composite_effort_max: 0.72              # [V] range 0.0..inf
     adrc:

@@ -76,7 +76,7 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConf
   law: corrected
   transfer_time: 0.05
   observer_bandwidth: 50.0
-  observer_restart: 750.0
+  observer_restart: 1.0
   composite_gain: 0.00056
   composite_effort_max: 0.72
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults

@@ -155,10 +155,10 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.observer_bandwidth', 'AFSMC disturbance observer: an ESO on the force '
           "estimating the fuzzy model's residual d = x'' - f_hat - g_hat u, added to the "
           'equivalent control (three poles at -observer_bandwidth; 0: off).', 'rad/s', 0.0, 1e5),
-        S('afsmc.observer_restart', 'AFSMC disturbance observer: while |s| exceeds this (deep '
-          'in the reaching phase of a step), restart it from the measurement (z3 = 0) at every '
-          'update, so it enters the adaptation region without the rise in its estimate; '
-          '>= adapt_limit; inf: never.', 'N/s', 0.0, inf, allow_inf=True),
+        S('afsmc.observer_restart', 'AFSMC disturbance observer: while |s| exceeds '
+          'observer_restart * adapt_limit (the reaching phase of a step), restart it from the '
+          'measurement (z3 = 0) at every update, so it enters the adaptation region without the '
+          'rise in its estimate; a factor >= 1; inf: never.', '-', 1.0, inf, allow_inf=True),
         S('afsmc.composite_gain', 'AFSMC composite adaptation: the adaptive laws driven by '
           "s + composite_gain * z3 (the observer's prediction-error estimate) instead of s; "
           'acts only while observer_bandwidth > 0; 0: off.', 's', 0.0, 1.0),

@@ -63,12 +63,12 @@ at ``exp(-w_o h)``), with ``u_a`` the applied (limited) effort of the previous u
 running): a plant pressed against its force ceiling (the supply cannot give more force, the
 valve fully open) makes ``z_3`` large and negative, and applied after the peak it would hold
 the valve open for as long as ``z_3`` takes to recover (measured: 2.5x the error on such
-plants). While ``|s|`` exceeds ``observer_restart`` (750 N/s, at least ``adapt_limit``; inf:
-never) the observer also restarts from the measurement (``z_1 = y``, ``z_2 = y'``, ``z_3 = 0``)
-at every update, so it enters the region without what it made of a step's rise (measured on the
-60 N step: 0.522 instead of 0.531 N mean |e|; docs/controllers.md); the sine does not leave the
-region. The adaptive laws are unchanged (driven by ``s``). Start: ``z_1 = y``,
-``z_2 = y'``, ``z_3 = 0`` (the fuzzy model is the nominal one). Take-over: as ADRC's, the
+plants). While ``|s|`` exceeds ``observer_restart * adapt_limit`` (factor 1 by default: outside
+the region; >= 1; inf: never) the observer also restarts from the measurement (``z_1 = y``,
+``z_2 = y'``, ``z_3 = 0``) at every update, so it enters the region without what it made of a
+step's rise (measured on the 60 N step: 0.523 instead of 0.531 N mean |e|; docs/controllers.md);
+the nominal sine does not leave the region. The adaptive laws are unchanged (driven by ``s``).
+Start: ``z_1 = y``, ``z_2 = y'``, ``z_3 = 0`` (the fuzzy model is the nominal one). Take-over: as ADRC's, the
 observer restarts from the measurement with ``z_3 = R - f_hat - g_hat u_prev``, so inside the
 adaptation region the law's first effort is the previous law's last one and the observer
 removes the offset at its own bandwidth; outside it (``d`` not acting) the offset is blended
@@ -177,11 +177,11 @@ class AFSMCConfig(SlidingModeConfig):
     # disturbance observer: an ESO on the measured force estimating d = x'' - f_hat - g_hat u,
     # added to the equivalent control; its three poles at -observer_bandwidth; 0: off
     observer_bandwidth: float = 50.0  # [rad/s]; 0: the paper's law
-    # while |s| exceeds this (deep in the reaching phase of a step; >= adapt_limit, where the
-    # estimate is not used anyway) the observer restarts from the measurement at every update
-    # (z1 = y, z2 = y', z3 = 0), so it enters the region without the rise's transient in its
-    # estimate; inf: it runs on through the reaching phase [N/s]
-    observer_restart: float = 750.0
+    # while |s| exceeds observer_restart * adapt_limit (in the reaching phase, where the estimate
+    # is not used anyway; >= 1) the observer restarts from the measurement at every update
+    # (z1 = y, z2 = y', z3 = 0), so it enters the region without a step's rise in its estimate;
+    # inf: it runs on through the reaching phase [-]
+    observer_restart: float = 1.0
     # composite adaptation: the adaptive laws driven by s + composite_gain * z3 (the observer's
     # estimate of the model's prediction error) instead of s; acts only with the observer; 0: off
     composite_gain: float = 5.6e-4  # [s]
@@ -211,10 +211,10 @@ class AFSMCConfig(SlidingModeConfig):
             return f'theta_f_bound must be > 0 (may be inf), got {self.theta_f_bound!r}'
         if not (isinstance(self.observer_restart, (int, float))
                 and not isinstance(self.observer_restart, bool)
-                and self.observer_restart >= self.adapt_limit):
-            return ('observer_restart must be >= adapt_limit (the observer restarts only where '
-                    f'its estimate is not used; may be inf), got {self.observer_restart!r} with '
-                    f'adapt_limit {self.adapt_limit!r} N/s')
+                and self.observer_restart >= 1.0):
+            return ('observer_restart must be >= 1 (a factor on adapt_limit: the observer '
+                    'restarts only where its estimate is not used; may be inf), got '
+                    f'{self.observer_restart!r}')
         if not (isinstance(self.composite_effort_max, (int, float))
                 and not isinstance(self.composite_effort_max, bool)
                 and self.composite_effort_max > 0):
@@ -414,8 +414,8 @@ class AFSMCController(SlidingModeController):
         out, u_applied = self._finish(ops, u, e, de, s, f + d, g)
         self._acc = f + ops.where(u_applied >= 0.0, g_in, g_ex) * u_applied
         self._after(ops, s, u, u_applied, h)
-        if c.observer_restart < math.inf:  # deep in the reaching phase: start afresh from here
-            far = ops.abs(s) > c.observer_restart
+        if c.observer_restart < math.inf:  # in the reaching phase: start afresh from here
+            far = ops.abs(s) > c.observer_restart * c.adapt_limit
             self.z1 = ops.where(far, x, self.z1)
             self.z2 = ops.where(far, dx, self.z2)
             self.z3 = ops.where(far, 0.0 * self.z3, self.z3)
