@@ -54,25 +54,25 @@ extended state observer on the measured force estimates the residual of the fuzz
     \dot z_2 = z_3 + \hat f + \hat g u_a + \beta_2 (y - z_1), \quad
     \dot z_3 = \beta_3 (y - z_1),
 
-discretised as ADRC's ``"zoh"`` current ESO (:func:`.adrc.eso_gains`: the three error poles
-at ``exp(-w_o h)``), with ``u_a`` the applied (limited) effort of the previous update
-(anti-windup) and ``g_hat`` of its port. The law becomes ``u = (R - f_hat - z_3) / g_hat``
-(the port chosen by the sign of ``R - f_hat - z_3``) and the output's ``f_hat`` reports
-``f_hat + z_3``. The estimate acts only inside the adaptation region, ``|s| <= adapt_limit``
-(outside it the robust part acts alone, as the adaptation is off there; the observer keeps
-running): a plant pressed against its force ceiling (the supply cannot give more force, the
-valve fully open) makes ``z_3`` large and negative, and applied after the peak it would hold
-the valve open for as long as ``z_3`` takes to recover (measured: 2.5x the error on such
-plants). While ``|s|`` exceeds ``observer_restart * adapt_limit`` (factor 1 by default: outside
-the region; >= 1; inf: never) the observer also restarts from the measurement (``z_1 = y``,
-``z_2 = y'``, ``z_3 = 0``) at every update, so it enters the region without what it made of a
-step's rise (measured on the 60 N step: 0.523 instead of 0.531 N mean |e|; docs/controllers.md);
-the nominal sine does not leave the region. The adaptive laws are unchanged (driven by ``s``).
-Start: ``z_1 = y``, ``z_2 = y'``, ``z_3 = 0`` (the fuzzy model is the nominal one). Take-over: as ADRC's, the
-observer restarts from the measurement with ``z_3 = R - f_hat - g_hat u_prev``, so inside the
-adaptation region the law's first effort is the previous law's last one and the observer
-removes the offset at its own bandwidth; outside it (``d`` not acting) the offset is blended
-out over ``transfer_time`` as without the observer.
+discretised as ADRC's ``"zoh"`` current ESO (:func:`.adrc.eso_gains`: the three error poles at
+``exp(-w_o h)``), with ``u_a`` the applied (limited) effort of the previous update (anti-
+windup) and ``g_hat`` of its port. The law becomes ``u = (R - f_hat - z_3) / g_hat`` (the port
+chosen by the sign of ``R - f_hat - z_3``) and the output's ``f_hat`` reports ``f_hat + z_3``.
+The estimate acts only inside the adaptation region, ``|s| <= adapt_limit`` (outside it the
+robust part acts alone, as the adaptation is off there; the observer runs on unless restarted,
+below): a plant pressed against its force ceiling (the supply cannot give more force, the valve
+fully open) makes ``z_3`` large and negative, and applied after the peak it would hold the
+valve open for as long as ``z_3`` takes to recover (measured: 2.5x the error on such plants).
+While ``|s|`` exceeds ``observer_restart * adapt_limit`` (factor 1 by default: outside the
+region; >= 1; inf: never) the observer also restarts from the measurement (``z_1 = y``, ``z_2 =
+y'``, ``z_3 = 0``) at every update, so it enters the region without what it made of a step's
+rise (measured on the 60 N step: 0.523 instead of 0.531 N mean |e|; docs/controllers.md); the
+nominal sine does not leave the region. The adaptive laws are unchanged (driven by ``s``).
+Start: ``z_1 = y``, ``z_2 = y'``, ``z_3 = 0`` (the fuzzy model is the nominal one). Take-over:
+as ADRC's, the observer restarts from the measurement with ``z_3 = R - f_hat - g_hat u_prev``,
+so inside the adaptation region the law's first effort is the previous law's last one and the
+observer removes the offset at its own bandwidth; outside it (``d`` not acting) the offset is
+blended out over ``transfer_time`` as without the observer.
 
 Composite adaptation (``composite_gain`` ``k_c > 0`` [s]; 0 = off; it acts only while the
 observer is on, so ``observer_bandwidth = 0`` alone gives the paper's law): the
