@@ -156,6 +156,15 @@ def test_observer_runs_between_the_region_and_the_restart_threshold(restart, run
     assert (ctrl.z1 == 50.0 and ctrl.z2 == 0.0) != runs
 
 
+def test_restart_clears_an_observer_a_nan_sample_poisoned():
+    ctrl = make_controller('afsmc', {}, NOMINAL)
+    ctrl.update(40.0, 0.0, 40.5, 0.0, 0.0, 1e-3)
+    ctrl.update(math.nan, 0.0, 40.5, 0.0, 0.0, 1e-3)
+    assert math.isnan(ctrl.z3)
+    ctrl.update(40.0, 0.0, 60.0, 0.0, 0.0, 1e-3)  # |s| 1600 N/s: far outside the region
+    assert (ctrl.z1, ctrl.z2, ctrl.z3) == (40.0, 0.0, 0.0)
+
+
 @pytest.mark.parametrize('kw, words', [
     ({'observer_restart': 0.5}, 'observer_restart must be >= 1'),
     ({'observer_restart': -1.0}, r'a factor on adapt_limit.*got -1.0'),

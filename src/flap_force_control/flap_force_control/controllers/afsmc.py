@@ -418,7 +418,7 @@ class AFSMCController(SlidingModeController):
             far = ops.abs(s) > c.observer_restart * c.adapt_limit
             self.z1 = ops.where(far, x, self.z1)
             self.z2 = ops.where(far, dx, self.z2)
-            self.z3 = ops.where(far, 0.0 * self.z3, self.z3)
+            self.z3 = ops.where(far, 0.0 * x, self.z3)  # x is finite where s is
         return out
 
     def _model(self, ops, x, dx, e, de):
