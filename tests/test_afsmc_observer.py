@@ -157,7 +157,7 @@ def test_observer_runs_between_the_region_and_the_restart_threshold(restart, run
 
 
 def test_restart_clears_an_observer_a_nan_sample_poisoned():
-    ctrl = make_controller('afsmc', {}, NOMINAL)
+    ctrl = make_controller('afsmc', {'observer_bandwidth': 50.0}, NOMINAL)
     ctrl.update(40.0, 0.0, 40.5, 0.0, 0.0, 1e-3)
     ctrl.update(math.nan, 0.0, 40.5, 0.0, 0.0, 1e-3)
     assert math.isnan(ctrl.z3)
@@ -176,17 +176,19 @@ def test_validate_refuses_a_restart_inside_the_region(kw, words):
         AFSMCConfig(**kw)
 
 
-def test_on_by_default_and_off_gives_the_law_without_it():
-    """Default: observer 50 rad/s with the gated composite law; observer 0 alone: the plain law.
+def test_off_by_default_and_the_composite_gain_inert_without_it():
+    """Default: the paper's law (observer 0); a composite gain alone changes nothing.
 
-    With the observer off the composite gain has nothing to act on, so ``observer_bandwidth
-    0`` gives the same commands as also setting ``composite_gain`` 0 (the paper's law).
+    With the observer off the composite gain has nothing to act on, so ``composite_gain``
+    5.6e-4 with ``observer_bandwidth`` 0 gives the same commands as the default; the observer
+    setting measured in docs/controllers.md differs from it.
     """
     c = AFSMCConfig()
-    assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max) == (50.0, 5.6e-4, 0.72)
-    a = make_controller('afsmc', {'observer_bandwidth': 0.0, 'composite_gain': 0.0}, NOMINAL)
-    b = make_controller('afsmc', {'observer_bandwidth': 0.0}, NOMINAL)
-    on = make_controller('afsmc', {}, NOMINAL)
+    assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max) == (0.0, 0.0, math.inf)
+    a = make_controller('afsmc', {}, NOMINAL)
+    b = make_controller('afsmc', {'composite_gain': 5.6e-4}, NOMINAL)
+    on = make_controller('afsmc', {'observer_bandwidth': 50.0, 'composite_gain': 5.6e-4,
+                                   'composite_effort_max': 0.72, 'k': 3.0e3}, NOMINAL)
     differ = False
     for k in range(30):
         oa = a.update(30.0 + k, 100.0, 35.0, 10.0, 0.0, 1e-3)
@@ -373,11 +375,11 @@ def test_validate_refuses_bad_composite_gains_with_a_reason(kw, words):
 
 def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_bandwidth']
-    assert spec.unit == 'rad/s' and spec.default == 50.0
+    assert spec.unit == 'rad/s' and spec.default == 0.0
     assert spec.min == 0.0 and spec.max >= 1e3
     assert 'observer' in spec.description and '0: off' in spec.description
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
-    assert spec.unit == 's' and spec.default == 5.6e-4 and spec.min == 0.0
+    assert spec.unit == 's' and spec.default == 0.0 and spec.min == 0.0
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_restart']
     assert spec.default == 1.0 and spec.min == 1.0 and spec.allow_inf
     assert 'adapt_limit' in spec.description

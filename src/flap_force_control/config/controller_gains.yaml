@@ -52,7 +52,7 @@ smc_sat:  # SMC with sat(s/(phi S)), S = c1 * force_scale
   transfer_time: 0.05
 afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConfig defaults
   c1: 80.0
-  k: 3000.0
+  k: 3900.0
   tau: 200.0
   switching: sat
   phi: 0.02
@@ -75,10 +75,10 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConf
   freeze_when_limited: true
   law: corrected
   transfer_time: 0.05
-  observer_bandwidth: 50.0
+  observer_bandwidth: 0.0
   observer_restart: 1.0
-  composite_gain: 0.00056
-  composite_effort_max: 0.72
+  composite_gain: 0.0
+  composite_effort_max: .inf
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults
   wc: 534.0
   wo: 444.0
