@@ -656,17 +656,20 @@ def _table(results: dict) -> str:
     lines.append('-' * len(head))
     for ename, rows in results['experiments'].items():
         lim = rows.get('limit')
-        if lim is not None:
-            lines.append(f"{ename:10s} {'limit':10s} {'-':>16s} {lim['mean_abs_error']:8.3f} "
-                         f"{'-':>8s} {'-':>7s} {'-':>7s} {'-':>9s} {'-':>7s} {'-':>6s} "
-                         f"{1.0:7.2f}  - (full supply until the setpoint, then held; noise floor "
-                         f"{lim['noise_floor']:.3f} N)")
         bnd = rows.get('bound')
+        refs = []
+        if lim is not None:
+            refs.append(('limit', lim['mean_abs_error'], 1.0,
+                         'full supply until the setpoint, then held; noise floor '
+                         f"{lim['noise_floor']:.3f} N"))
         if bnd is not None:
-            lines.append(f"{ename:10s} {'bound':10s} {'-':>16s} {bnd['mean_abs_error']:8.3f} "
+            refs.append(('bound', bnd['mean_abs_error'], bnd['ratio'],
+                         f"best {1e3 * bnd['horizon']:.0f} ms of 1 kHz commands found with the "
+                         'plant known exactly, then held'))
+        for name, mae, ratio, what in refs:  # reference rows: only mean|e| and x limit
+            lines.append(f"{ename:10s} {name:10s} {'-':>16s} {mae:8.3f} "
                          f"{'-':>8s} {'-':>7s} {'-':>7s} {'-':>9s} {'-':>7s} {'-':>6s} "
-                         f"{bnd['ratio']:7.2f}  - (best {1e3 * bnd['horizon']:.0f} ms of 1 kHz "
-                         f"commands found with the plant known exactly, then held)")
+                         f'{ratio:7.2f}  - ({what})')
         for row, m in rows.items():
             if row in ('limit', 'bound'):
                 continue
