@@ -127,6 +127,28 @@ def fifo_allowed() -> bool:
     return subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
+#: SCHED_FIFO priority of the loop's processes in the tests that measure the loop through the I/O
+#: chain, the one the README gives the cell computer ("Real-time priority for the loop").
+LOOP_RT_PRIORITY = 50
+
+
+def loop_rt_priority() -> int:
+    """Return the priority the I/O chain's quality tests give the loop: 50, 0 where refused.
+
+    Through daq_bridge and virtual_io the module's physics runs on the wall clock, so every
+    scheduling wait is loop delay: time-shared on this 2-core machine with one CPU-bound process
+    beside it the chain rang at 3-4 N mean |e| (max about 20 N) at 40 N, against 0.13-0.15 N at
+    SCHED_FIFO 50 with one or two (2026-12-22). Run as the cell runs it, the measurement is the
+    loop's, not the machine's load; where the priority is refused the tests run time-shared.
+    """
+    return LOOP_RT_PRIORITY if fifo_allowed() else 0
+
+
+def rt_args(priority: int) -> list:
+    """``-p rt_priority:=N`` for a node's ``--ros-args`` (nothing for 0, the default)."""
+    return ['-p', f'rt_priority:={priority}'] if priority else []
+
+
 def make_context(domain_id: int):
     """Return a private, initialised rclpy context on ``domain_id``.
 

@@ -57,7 +57,9 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
 def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     """The hardware-in-the-loop chain along the sample path: controller, daq_bridge, virtual_io.
 
-    Time-shared, as the nodes start by default. The module's physics runs on the wall clock
+    At the cell's real-time priority (``--rt-priority 50``) where this machine grants it,
+    time-shared where not (``ros_helpers.loop_rt_priority``). The module's physics runs on the
+    wall clock
     whatever the cell computer does, so every scheduling wait along the chain (controller, the
     bridge's two processes, the module) is loop delay, and other load on the machine shows:
     along the path, quiet, 0.5-0.75 N mean |e|; with one or two CPU-bound processes beside the
@@ -72,20 +74,25 @@ def test_cell_demo_through_daq_bridge_and_virtual_io(tmp_path, domain_id):
     bridge) get the looser 15 N.
     """
     out = tmp_path / 'demo_io'
+    prio = ros_helpers.loop_rt_priority()
     proc = ros_helpers.run('flap_force_control', 'cell_demo', domain_id,
                            ['--io', 'virtual', '--out', out, '--domain-id', domain_id,
-                            '--timeout', '120'], timeout=300)
+                            '--timeout', '120', '--rt-priority', prio], timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['completed'] is True
     assert summary['samples'] > 1000
     assert summary['contact_patch'] == 'hertz', summary     # virtual_io follows the path
-    assert summary['rt_priority'] == 0 and all(
-        v == 'SCHED_OTHER' for v in summary['scheduling'].values()), summary
+    assert summary['rt_priority'] == prio, summary
+    want = f'SCHED_FIFO {prio}' if prio else 'SCHED_OTHER'
+    assert summary['scheduling'] and all(
+        v.startswith(want) for v in summary['scheduling'].values()), summary
     bridge_log = (out / 'daq_bridge.log').read_text()
     stalls = bridge_log.count('timeout: no response within')
     own = summary['controller_error_on_path']
     assert own['samples'] > 1000, summary
+    print(f"through the I/O chain at rt_priority {prio}: the controller's own mean |e| "
+          f'{own["mean_abs"]:.2f} N, the record\'s {summary["mean_abs_error"]:.2f} N')
     if summary['safe_state_events'] == 0:
         assert own['mean_abs'] < 5.0, summary
         assert summary['mean_abs_error'] < 5.0, summary

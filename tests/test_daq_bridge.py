@@ -1,7 +1,8 @@
 """daq_bridge + virtual_io + controller as separate processes on loopback (ROS tests).
 
 * the closed loop through the Modbus bridge tracks a 40 N step: mean |e| below 2 N over 2 s once
-  the controller tracks;
+  the controller tracks; the three processes run at the cell's ``rt_priority`` 50 where the machine
+  grants it (``ros_helpers.loop_rt_priority``), so a busy CI machine does not make the delay;
 * stopping virtual_io makes the bridge report ERROR (link_down, with counts), the controller goes
   safe (no force samples: stale_force) and nothing crashes; restarting virtual_io on the same port
   makes the bridge reconnect and the loop resume tracking.
@@ -28,21 +29,25 @@ class Observer:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
         from rclpy.node import Node
+        from rclpy.qos import QoSProfile, QoSReliabilityPolicy
 
         from flap_force_common import ros as rc
         from flap_force_msgs.msg import ForceSetpoint, ValveCommand
 
+        # best effort as the streams are offered, but a deep queue: the test's process is
+        # time-shared beside a real-time loop, and it judges the loop by what it records
+        rec_qos = QoSProfile(depth=2000, reliability=QoSReliabilityPolicy.BEST_EFFORT)
         self.node = Node('daq_test', context=context)
         self.force = []
         self.cmds = []
         self.diag = {}
         self.force_stamps = set()
         self.applied = []
-        self.node.create_subscription(WrenchStamped, 'force', self._on_force, rc.SENSOR_QOS)
+        self.node.create_subscription(WrenchStamped, 'force', self._on_force, rec_qos)
         self.node.create_subscription(ValveCommand, 'valve_applied', lambda m: self.applied.append(
-            (_ns(m), m.voltage, m.safe_state, m.fault)), rc.SENSOR_QOS)
+            (_ns(m), m.voltage, m.safe_state, m.fault)), rec_qos)
         self.node.create_subscription(ValveCommand, 'valve_command', lambda m: self.cmds.append(
-            (time.monotonic(), m.voltage, m.safe_state)), rc.SENSOR_QOS)
+            (time.monotonic(), m.voltage, m.safe_state)), rec_qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
         self.pub = self.node.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
@@ -75,14 +80,17 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
     from rclpy.executors import SingleThreadedExecutor
 
     port = free_port()
-    vio_args = ['--ros-args', '-p', f'port:={port}', '-p', 'latency:=0.0005']
+    # the loop at the cell's real-time priority where granted (rh.loop_rt_priority says why)
+    prio = rh.loop_rt_priority()
+    rt = rh.rt_args(prio)
+    vio_args = ['--ros-args', '-p', f'port:={port}', '-p', 'latency:=0.0005', *rt]
     procs = {'virtual_io': rh.start('flap_force_sim', 'virtual_io', domain_id, vio_args),
              'daq_bridge': rh.start('flap_force_sim', 'daq_bridge', domain_id,
                                     ['--ros-args', '-p', f'port:={port}', '-p', 'rate:=500.0',
                                      '-p', 'reconnect_max:=0.5', '-p',
-                                     f'io_process:={io_process}']),
+                                     f'io_process:={io_process}', *rt]),
              'controller': rh.start('flap_force_control', 'controller', domain_id,
-                                    ['--ros-args', '-p', 'rate:=500.0'])}
+                                    ['--ros-args', '-p', 'rate:=500.0', *rt])}
     obs = Observer(ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(obs.node)
@@ -98,11 +106,12 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
         rh.spin_until(ex, lambda: False, 2.0)
         err = [abs(f - 40.0) for t, f in obs.force if t > t0]
         mae = float(np.mean(err))
-        print(f'closed loop through daq_bridge/virtual_io (io_process {io_process}): mean |e| '
-              f'{mae:.3f} N over '
-              f'{len(err)} samples')
-        assert len(err) > 200 and mae < 2.0
+        print(f'closed loop through daq_bridge/virtual_io (io_process {io_process}, '
+              f'rt_priority {prio}): mean |e| {mae:.3f} N over {len(err)} samples')
+        assert len(err) > 200 and mae < 2.0, str(obs.diag.get('controller: force loop'))
         assert obs.level('daq_bridge: link') == 0
+        scheduling = obs.diag['controller: force loop'][2]['scheduling']
+        assert scheduling.startswith(f'SCHED_FIFO {prio}' if prio else 'SCHED_OTHER'), scheduling
         timing = obs.diag['daq_bridge: timing'][2]
         if io_process == 'true':   # the child's hand-over to the ROS side, measured
             assert 0.0 < float(timing['delivery_max_ms']) < 1000.0, timing
@@ -119,19 +128,21 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
 
         # the module goes away: the bridge reports it, the controller goes safe, nothing crashes
         out = rh.stop(procs.pop('virtual_io'))
+        gone_ns = time.time_ns()   # the module's process has exited: nothing can be read after
         assert rh.spin_until(ex, lambda: obs.level('daq_bridge: link') == 2, 10.0), obs.diag
-        # counted from here: samples taken before the module went away may still sit in this
-        # node's reader queue (keep last 5) while this test is not spinning
-        n_force = len(obs.force)
         lvl, msg, vals = obs.diag['daq_bridge: link']
         assert 'link_down' in msg or 'timeout' in msg, msg
         assert int(vals.get('count_link_down', 0)) + int(vals.get('count_timeout', 0)) >= 1
         assert rh.spin_until(ex, lambda: obs.cmds and obs.cmds[-1][2], 5.0), 'command not safe'
-        rh.spin_until(ex, lambda: False, 1.0)
-        assert len(obs.force) - n_force < 5, 'force published without a module'
-        n_applied = len(obs.applied)
-        rh.spin_until(ex, lambda: False, 0.5)
-        assert len(obs.applied) - n_applied < 3, 'valve_applied published without a module'
+        # judged by the samples' stamps (the instant the bridge read them), not by when they
+        # arrive: this time-shared process may still be draining samples read before the module
+        # went away
+        rh.spin_until(ex, lambda: False, 1.5)
+        late = sorted(st for st in obs.force_stamps if st > gone_ns)
+        assert not late, f'force published without a module: {len(late)} sample(s) stamped ' \
+            f'{(late[0] - gone_ns) / 1e6:.1f} ms and more after it exited'
+        late = [a for a in obs.applied if a[0] > gone_ns]
+        assert not late, f'valve_applied published without a module: {late[:3]}'
         for name, p in procs.items():
             assert p.poll() is None, f'{name} died: {p.stdout.read()}'
 
@@ -146,7 +157,7 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
         rh.spin_until(ex, lambda: False, 1.5)
         err = [abs(f - 40.0) for t, f in obs.force if t > t1]
         print(f'after the restart: mean |e| {np.mean(err):.3f} N over {len(err)} samples')
-        assert len(err) > 100 and np.mean(err) < 2.0
+        assert len(err) > 100 and np.mean(err) < 2.0, str(obs.diag.get('controller: force loop'))
     finally:
         ex.shutdown()
         obs.node.destroy_node()

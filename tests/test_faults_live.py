@@ -158,7 +158,15 @@ def controller_faults(diags):
 
 
 def errors(states):
-    e = np.array([s[2] - s[1] for s in states]) if states else np.array([np.nan])
+    """Mean and max |e| [N] over the engaged samples of ``states`` (nan when there is none).
+
+    A sample in the safe state has no reference (nan): a scheduling-stall trip inside a window
+    (``STALL_FAULTS``, checked where it matters) leaves such samples, which say nothing of the
+    tracking.
+    """
+    e = np.array([s[2] - s[1] for s in states if not s[3]])
+    if e.size == 0:
+        return np.nan, np.nan
     return float(np.mean(np.abs(e))), float(np.max(np.abs(e)))
 
 
@@ -223,7 +231,8 @@ def test_plant_faults_one_at_a_time(loop):
                f'command {u.min():.2f}..{u.max():.2f} V (last {u[-1]:.2f} V), faults '
                f'{sorted(controller_faults(diags) - {""})}')
     assert named, 'plant_sim /diagnostics did not name the stuck valve'
-    assert mae > 5.0, 'a stuck valve should leave the 20 N step untracked'
+    assert mae > 5.0, ('a stuck valve should leave the 20 N step untracked', len(states),
+                       sum(s[3] for s in states), lp.alive())
     assert all(lp.alive().values())
     lp.set_plant(fault_valve_stuck=False)
     lp.setpoint(SETPOINT)
