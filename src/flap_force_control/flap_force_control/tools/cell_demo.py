@@ -192,12 +192,20 @@ class Monitor:
         self.generator = {}    # the setpoint generator's latest /diagnostics values
         self.controller_message = ''
         self.scheduling = {}   # node (and 'daq_bridge io') -> its scheduling, from /diagnostics
+        self.recorder = {}     # the recorder's latest /diagnostics values
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
                                       rc.DIAGNOSTICS_QOS)
 
     def waiting_for_setpoint(self) -> bool:
         """Tell whether the controller has force samples and waits for the first setpoint."""
         return self.controller.get('mode') == 'wait' and 'setpoint' in self.controller_message
+
+    def recorded(self, topic: str) -> int:
+        """Messages of ``topic`` the recorder says it has received (0 before its first report)."""
+        try:
+            return int(self.recorder.get(f'received /{topic}', 0))
+        except ValueError:
+            return 0
 
     def _on_diag(self, msg):
         for st in msg.status:
@@ -226,6 +234,8 @@ class Monitor:
                     self.errors.append(st.message)
             if name.startswith('metrics'):
                 self.metrics = values
+            if name.endswith(': recorder'):
+                self.recorder = values
 
 
 def _interrupt(signum, frame):
@@ -358,13 +368,21 @@ def main(argv=None) -> int:
         # The loop holds the path's first force (start_delay) while it approaches and ramps.
         # A reliable subscriber that joins a running publisher can get its first samples only
         # after the writer's next heartbeat (up to ~3 s with Fast DDS defaults), so rather than
-        # guess a delay: once the controller tracks the first setpoint, restart the path
-        # (setting `mode` restarts the profile; the generator's filter keeps its state).
+        # guess a delay: once the controller tracks the first setpoint and the recorder has
+        # setpoints in the bag, restart the path (setting `mode` restarts the profile; the
+        # generator's filter keeps its state). The recorder's own discovery of the generator can
+        # lag far behind the generator's count of matched subscribers on a starved machine (a
+        # loaded CI run: the first setpoint in the bag 15 s after the profile started, half way
+        # along the path, so the record had no path at all).
         deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and monitor.controller.get('mode') != 'track':
+        while time.monotonic() < deadline and not (monitor.controller.get('mode') == 'track'
+                                                   and monitor.recorded('force_setpoint') > 0):
             executor.spin_once(timeout_sec=0.1)
             if any(p.poll() is not None for p in procs.values()):
                 break
+        if monitor.recorded('force_setpoint') == 0:
+            log('warning: the recorder reports no force_setpoint message yet; the record may '
+                'miss the start of the path')
         from rclpy.parameter import Parameter
         from rclpy.parameter_client import AsyncParameterClient
         client = AsyncParameterClient(monitor.node, 'setpoint_generator')
