@@ -176,19 +176,20 @@ def test_validate_refuses_a_restart_inside_the_region(kw, words):
         AFSMCConfig(**kw)
 
 
-def test_off_by_default_and_the_composite_gain_inert_without_it():
-    """Default: the paper's law (observer 0); a composite gain alone changes nothing.
+def test_on_by_default_and_the_composite_gain_inert_without_it():
+    """Default: the observer at 25 rad/s with the gated composite law, k 2.7e3.
 
-    With the observer off the composite gain has nothing to act on, so ``composite_gain``
-    5.6e-4 with ``observer_bandwidth`` 0 gives the same commands as the default; the observer
-    setting measured in docs/controllers.md differs from it.
+    ``observer_bandwidth`` 0 is the paper's law; with the observer off the composite gain has
+    nothing to act on, so the default's composite gain with ``observer_bandwidth`` 0 gives the
+    same commands as the paper's law without it (``composite_gain`` 0), and the default differs
+    from both.
     """
     c = AFSMCConfig()
-    assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max) == (0.0, 0.0, math.inf)
-    a = make_controller('afsmc', {}, NOMINAL)
-    b = make_controller('afsmc', {'composite_gain': 5.6e-4}, NOMINAL)
-    on = make_controller('afsmc', {'observer_bandwidth': 50.0, 'composite_gain': 5.6e-4,
-                                   'composite_effort_max': 0.72, 'k': 3.0e3}, NOMINAL)
+    assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max, c.k) == (
+        25.0, 5.6e-4, 0.72, 2.7e3)
+    a = make_controller('afsmc', {'observer_bandwidth': 0.0, 'composite_gain': 0.0}, NOMINAL)
+    b = make_controller('afsmc', {'observer_bandwidth': 0.0}, NOMINAL)
+    on = make_controller('afsmc', {}, NOMINAL)
     differ = False
     for k in range(30):
         oa = a.update(30.0 + k, 100.0, 35.0, 10.0, 0.0, 1e-3)
@@ -375,11 +376,11 @@ def test_validate_refuses_bad_composite_gains_with_a_reason(kw, words):
 
 def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_bandwidth']
-    assert spec.unit == 'rad/s' and spec.default == 0.0
+    assert spec.unit == 'rad/s' and spec.default == 25.0
     assert spec.min == 0.0 and spec.max >= 1e3
     assert 'observer' in spec.description and '0: off' in spec.description
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
-    assert spec.unit == 's' and spec.default == 0.0 and spec.min == 0.0
+    assert spec.unit == 's' and spec.default == 5.6e-4 and spec.min == 0.0
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_restart']
     assert spec.default == 1.0 and spec.min == 1.0 and spec.allow_inf
     assert 'adapt_limit' in spec.description

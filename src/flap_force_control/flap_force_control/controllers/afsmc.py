@@ -142,11 +142,14 @@ class AFSMCConfig(SlidingModeConfig):
     """Gains, rule base and robustness options of the AFSMC (defaults: pneumatic force loop).
 
     The sliding surface and reaching-law fields ``c1, k, tau, switching, phi, sat_scale,
-    force_scale`` are those of :class:`~.smc.SlidingModeConfig` (here ``k = 3.9e3``,
-    ``switching = "sat"``).
+    force_scale`` are those of :class:`~.smc.SlidingModeConfig` (here ``k = 2.7e3``,
+    ``switching = "sat"``). The default (2026-12-22) runs the disturbance observer at 25 rad/s
+    with the gated composite adaptation (5.6e-4 s, 0.72 V); ``observer_bandwidth = 0`` with
+    ``k = 3.9e3`` is the paper's law as tuned here (docs/controllers.md, "The default of
+    2026-12-22").
     """
 
-    k: float = 3.9e3  # switching gain k [N/s^2] (3.0e3 with the observer: docs/controllers.md)
+    k: float = 2.7e3  # switching gain k [N/s^2] (3.9e3 without the observer: docs/controllers.md)
     switching: str = 'sat'  # "sat" or "sgn"
     r1: float = 1.8e4  # adaptation gain of theta_f [1/s^2]
     r2: float = 4.3e4  # adaptation gain of theta_g [1/(s^2 V^2)]
@@ -176,7 +179,7 @@ class AFSMCConfig(SlidingModeConfig):
     transfer_time: float = 0.05  # bumpless-transfer blend-out time [s]
     # disturbance observer: an ESO on the measured force estimating d = x'' - f_hat - g_hat u,
     # added to the equivalent control; its three poles at -observer_bandwidth; 0: off
-    observer_bandwidth: float = 0.0  # [rad/s]; 0: off, the paper's law (50 measured as an option)
+    observer_bandwidth: float = 25.0  # [rad/s]; 0: off, the paper's law (docs/controllers.md)
     # while |s| exceeds observer_restart * adapt_limit (in the reaching phase, where the estimate
     # is not used anyway; >= 1) the observer restarts from the measurement at every update
     # (z1 = y, z2 = y', z3 = 0), so it enters the region without a step's rise in its estimate;
@@ -184,10 +187,10 @@ class AFSMCConfig(SlidingModeConfig):
     observer_restart: float = 1.0
     # composite adaptation: the adaptive laws driven by s + composite_gain * z3 (the observer's
     # estimate of the model's prediction error) instead of s; acts only with the observer; 0: off
-    composite_gain: float = 0.0  # [s] (5.6e-4 measured with the observer)
+    composite_gain: float = 5.6e-4  # [s]
     # no composite term while the applied effort exceeds this (near the force ceiling the valve
     # is open wide and the force does not follow u: z3 holds that, not a model error) [V]
-    composite_effort_max: float = math.inf  # (0.72 measured with the observer)
+    composite_effort_max: float = 0.72  # [V]
 
     def validate(self) -> str | None:
         r = first_reason(

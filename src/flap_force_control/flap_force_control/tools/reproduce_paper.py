@@ -124,8 +124,10 @@ GAINS = {
     'pid_tuned': PIDConfig(),
     'smc_sgn': SMCConfig(switching='sgn'),
     'smc_sat': SMCConfig(switching='sat'),
-    # the AFSMCConfig defaults (r1, r2, k, dead_zone) are the cached result of tune_afsmc() (the
-    # same Nelder-Mead and cost as pid_tuned, from r1 3e4, r2 1e4, k 5e3, dead zone 20, rounded)
+    # the AFSMCConfig defaults (r1, r2, dead_zone) are the cached result of tune_afsmc() (the
+    # same Nelder-Mead and cost as pid_tuned, from r1 3e4, r2 1e4, k 5e3, dead zone 20, rounded;
+    # it chose k 3.9e3); the observer (25 rad/s), the gated composite law and k 2.7e3 were
+    # chosen on the grids stated in docs/controllers.md ("The default of 2026-12-22")
     'afsmc': AFSMCConfig(),
     # the ADRCConfig defaults (wc, wo, b0_scale) are the cached result of tune_adrc() (the same
     # Nelder-Mead, budget and cost as pid_tuned, from Gao's rule wo = 5 wc at wc 40 rad/s, rounded)
@@ -137,7 +139,8 @@ GAIN_NOTES = {
     'pid_tuned': 'PI(D) tuned by reproduce_paper --tune-pid: the PIDConfig defaults',
     'smc_sgn': 'SMC, Eq 29, relay switching',
     'smc_sat': 'SMC with sat(s/(phi S)), S = c1 * force_scale',
-    'afsmc': 'adaptive fuzzy SMC, corrected laws (Eq 38 with + signs): the AFSMCConfig defaults',
+    'afsmc': 'adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), disturbance observer '
+             '25 rad/s, gated composite adaptation: the AFSMCConfig defaults',
     'adrc': 'linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig '
             'defaults',
 }
