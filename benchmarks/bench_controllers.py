@@ -63,13 +63,13 @@ def main() -> None:
             backend = getattr(
                 make_controller(name, GAINS[name], nominal_model()), 'backend', 'numpy'
             )
-            extra = f' (25 rules, the default: no observer; scalar: {backend})'
+            extra = f' (25 rules, the default: observer 25 rad/s; scalar: {backend})'
         print(f'| {name}{extra} | {1e6 * s:.1f} | {1e6 * b:.1f} | {1e6 * b / 200:.2f} |')
-    obs = GAINS['afsmc'].replace(observer_bandwidth=50.0, composite_gain=5.6e-4,
-                                 composite_effort_max=0.72, k=3.0e3)
-    s = per_update('afsmc', None, config=obs)
-    b = per_update('afsmc', 200, n_steps=2000, config=obs)
-    print(f'| afsmc, the observer setting (50 rad/s, composite law, k 3e3) | {1e6 * s:.1f} | '
+    paper = GAINS['afsmc'].replace(observer_bandwidth=0.0, composite_gain=0.0,
+                                   composite_effort_max=float('inf'), k=3.9e3)
+    s = per_update('afsmc', None, config=paper)
+    b = per_update('afsmc', 200, n_steps=2000, config=paper)
+    print(f"| afsmc, the paper's law (no observer, k 3.9e3) | {1e6 * s:.1f} | "
           f'{1e6 * b:.1f} | {1e6 * b / 200:.2f} |')
     try:
         s = per_update('afsmc', None, backend='numpy')
