@@ -362,8 +362,9 @@ def test_node_kills_and_restarts(loop):
     watchdog = 0.05
     d0 = len(lp.diag)
     lp.kill('plant_sim')
+    gone = time.time()   # plant_sim has exited: no force sample is stamped after this
     lp.spin(0.2)
-    last_force = max(lp.force_t)
+    last_force = max(lp.force_t)   # the last one this test received
     assert lp.spin(5.0, lambda: lp.cmd[-1][2] and lp.cmd[-1][3] == 'stale_force')
     first_safe = next(c[0] for c in lp.cmd if c[0] > last_force and c[2])
     delay = first_safe - last_force
@@ -385,13 +386,28 @@ def test_node_kills_and_restarts(loop):
         # (FASTDDS_BUILTIN_TRANSPORTS=UDPv4 does not remove the shared-memory transport under
         # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, so the earlier UDP-only runs used it too.)
         # A late safe state while it did publish (engaged commands after the force stopped)
-        # fails at once.
-        between = [c for c in lp.cmd if last_force < c[0] < first_safe]
-        assert not between, f'engaged commands {1000 * delay:.0f} ms after the force stopped'
+        # fails at once (below, for every kill).
         rep.append(f'the controller was held up after the plant_sim SIGKILL: no command at all '
                    f'for {1000 * delay:.0f} ms, then safe (stale_force); no engaged command '
                    f'without a force sample (cause: Fast DDS SHM transport, publish() blocked on '
                    f'a port mutex the killed peer held)')
+    # No engaged command later than the watchdog after the last sample could have been taken
+    # (its stamp is at most `gone`; a sample older than watchdog_timeout on arrival is refused;
+    # 10 ms for the step itself). Engaged commands after the last sample this test received but
+    # within that bound come from samples this test did not get: it subscribes best effort, and
+    # a SIGKILL inside publish() reaches some subscribers and not others (1-2 such commands in
+    # most runs, stamped before the kill; a fresh clone failed the earlier check, which counted
+    # them as engaged without a force sample when the 1 s stall followed).
+    engaged = [c for c in lp.cmd if c[0] > last_force and not c[2]]
+    late = [c for c in engaged if c[0] > gone + watchdog + 0.01]
+    assert not late, (f'engaged commands {1000 * (late[0][0] - gone):.0f} ms after plant_sim '
+                      f'exited', late[:3])
+    if engaged:
+        dt_kill = 1000 * (engaged[-1][0] - gone)
+        rep.append(f'{len(engaged)} engaged command(s) after the last force sample this test '
+                   f'received, the last stamped {abs(dt_kill):.1f} ms '
+                   f'{"before" if dt_kill < 0 else "after"} the kill (from samples this test '
+                   f'did not get)')
     assert lp.procs['controller'].poll() is None
     n0 = len(lp.state)
     lp.start('plant_sim')
