@@ -65,8 +65,7 @@ def main() -> None:
             )
             extra = f' (25 rules, the default: observer 25 rad/s; scalar: {backend})'
         print(f'| {name}{extra} | {1e6 * s:.1f} | {1e6 * b:.1f} | {1e6 * b / 200:.2f} |')
-    paper = GAINS['afsmc'].replace(observer_bandwidth=0.0, composite_gain=0.0,
-                                   composite_effort_max=float('inf'), k=3.9e3)
+    paper = GAINS['afsmc'].replace(observer_bandwidth=0.0, k=3.9e3)  # composite: inert
     s = per_update('afsmc', None, config=paper)
     b = per_update('afsmc', 200, n_steps=2000, config=paper)
     print(f"| afsmc, the paper's law (no observer, k 3.9e3) | {1e6 * s:.1f} | "

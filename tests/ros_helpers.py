@@ -6,6 +6,7 @@ domain id of its own, so concurrent tests (or other users of this machine) canno
 from __future__ import annotations
 
 import ctypes
+import functools
 import itertools
 import os
 import subprocess
@@ -118,8 +119,12 @@ def drop_sys_nice():
         raise OSError(ctypes.get_errno(), 'prctl(PR_CAPBSET_DROP, CAP_SYS_NICE)')
 
 
+@functools.cache
 def fifo_allowed() -> bool:
-    """Tell whether a child process of this one may take SCHED_FIFO (root, or an rtprio limit)."""
+    """Tell whether a child process of this one may take SCHED_FIFO (root, or an rtprio limit).
+
+    Asked once per test run (a child process tries it), as the answer does not change.
+    """
     if not hasattr(os, 'sched_setscheduler'):
         return False
     code = ('import os\ntry:\n    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))\n'

@@ -78,7 +78,7 @@ def test_granted_every_thread_runs_fifo_and_diagnostics_say_so(exe, domain_id):
     granted = ros_helpers.fifo_allowed()
     package, name, extra = NODES[exe]
     proc = ros_helpers.start(package, exe, domain_id,
-                             ['--ros-args', '-p', f'rt_priority:={PRIORITY}', *extra])
+                             ['--ros-args', *ros_helpers.rt_args(PRIORITY), *extra])
     try:
         got = statuses_of(domain_id, proc, name, 2)
         assert got, ros_helpers.stop(proc)[-3000:]
@@ -110,7 +110,7 @@ def test_granted_every_thread_runs_fifo_and_diagnostics_say_so(exe, domain_id):
 def test_refused_the_node_runs_time_shared_and_warns_with_the_reason(exe, domain_id):
     package, name, extra = NODES[exe]
     proc = ros_helpers.start(package, exe, domain_id,
-                             ['--ros-args', '-p', f'rt_priority:={PRIORITY}', *extra],
+                             ['--ros-args', *ros_helpers.rt_args(PRIORITY), *extra],
                              preexec_fn=ros_helpers.drop_sys_nice)
     try:
         got = statuses_of(domain_id, proc, name, 2)
