@@ -249,3 +249,23 @@ def test_over_the_contact_patch_afsmc_meets_the_path_goal_with_the_filter(feed):
     assert s['safe_state_events'] == 0 and s['contact_losses'] == 0
     with pytest.raises(ValueError, match='contact_patch'):
         simulate_path('afsmc', contact_patch='area')
+
+
+@pytest.mark.parametrize('feed', [1.0, 2.0])
+def test_over_the_contact_patch_the_default_preview_meets_the_path_goal(feed):
+    """Issue 13's path goal with the generator's defaults (preview, ``shaping_margin`` 0.1).
+
+    Measured (seeds 0-2): 0.190-0.212 N / 3.23-3.56 N at 1x, 0.213-0.222 / 2.28-2.81 N at 2x;
+    margin 0.2 (the default before) gave 0.302 / 5.75 and 0.407 / 4.59 N. The preview still
+    brings the force the strategy asks for sooner than the filter: process RMS 8.9 against
+    10.2 N at 1x, 12.4 against 14.2 N at 2x (docs/controllers.md, "Along the blade path").
+    """
+    s = simulate_path('afsmc', feed_override=feed).summary()
+    f = simulate_path('afsmc', feed_override=feed,
+                      setpoint_values={'shaping': 'filter'}).summary()
+    print(f"{feed:g}x: RMS {s['rms_error']:.3f} N, max {s['max_abs_error']:.2f} N, process RMS "
+          f"{s['process_error']['rms']:.2f} N (filter {f['process_error']['rms']:.2f} N)")
+    assert s['shaping'] == 'preview'
+    assert s['rms_error'] <= 0.3 and s['max_abs_error'] <= 5.0
+    assert s['safe_state_events'] == 0 and s['contact_losses'] == 0
+    assert s['process_error']['rms'] < 0.95 * f['process_error']['rms']

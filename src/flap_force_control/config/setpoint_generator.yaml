@@ -56,7 +56,7 @@
     contact_file: ""
     smooth_length: 0.0                        # [m] range 0.0..0.1
     shaping: "preview"                        # one of filter|preview
-    shaping_margin: 0.2                       # [-] range 0.01..1.0
+    shaping_margin: 0.1                       # [-] range 0.01..1.0
     shaping_tolerance: 2.0                    # [N] range 0.001..1000.0
     shaping_horizon: 0.0                      # [s] range 0.0..600.0
     min_concave_ratio: 1.25                   # [-] range 1.001..100.0

@@ -989,7 +989,7 @@ class PathSetpoint:
                  strategy: ForceStrategy | None = None, limits: ForceLimits | None = None,
                  *, feed: float | None = None, start_time: float = 0.0, preview: float = 0.0,
                  dt: float = 1e-3, min_concave_ratio: float = 1.25, smooth_length: float = 0.0,
-                 shaping: str = 'filter', shaping_margin: float = 0.2,
+                 shaping: str = 'filter', shaping_margin: float = 0.1,
                  shaping_tolerance: float = 2.0, shaping_horizon: float = 0.0,
                  actuator: ActuatorLimits | None = None):
         if not isinstance(path, PolishPath):
