@@ -21,7 +21,7 @@ from flap_force_control.bagio import (
     open_reader,
     recover_mcap,
 )
-from flap_force_control.metrics import chattering_hf_rms, tracking_metrics
+from flap_force_control.metrics import SETPOINT_HOLD_MAX, chattering_hf_rms, tracking_metrics
 from flap_force_control.tools import analyze_bag as ab
 
 # real ROS 2 bags, with their licence note
@@ -638,3 +638,133 @@ def test_gaps_in_the_record_along_a_path_are_not_steps(tmp_path):
     segs = ab.analyze_bag(tmp_path / 'b').to_dict()['segments']
     assert [s['kind'] for s in segs] == ['start'], [(s['kind'], s['t_start']) for s in segs]
     assert segs[0]['samples'] == 2000
+
+
+# ----------------------------------------------------------------------------- setpoint hold
+RAMP_RATE = 500.0    # [N/s] at t = 0: a leading edge's flank
+RAMP_ACCEL = 200.0   # [N/s^2]
+
+
+def _ramp(t):
+    """Setpoint force along the ramp [N], its rate [N/s] and acceleration [N/s^2] at t [s]."""
+    return (40.0 + RAMP_RATE * t + 0.5 * RAMP_ACCEL * t * t, RAMP_RATE + RAMP_ACCEL * t,
+            RAMP_ACCEL)
+
+
+def write_ramp_bag(path, nan_rate_at=None):
+    """1 s of a ramp: setpoints at 200 Hz with their derivatives, force at 1 kHz on the ramp.
+
+    ``nan_rate_at``: index of a setpoint published with a NaN force_rate.
+    """
+    ts = make_typestore()
+    T = ts.types
+    H, V3 = T['std_msgs/msg/Header'], T['geometry_msgs/msg/Vector3']
+    w = BagWriter(Path(path), ts)
+    w.add_topic('/force', CONTRACT_TYPES['force'])
+    w.add_topic('/force_setpoint', CONTRACT_TYPES['force_setpoint'])
+    for k in range(1000):
+        ns = T0_NS + k * 1_000_000
+        hdr = H(stamp=T['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9),
+                frame_id='tool')
+        f, df, ddf = _ramp(k * 1e-3)
+        if k % 5 == 0:
+            if k // 5 == nan_rate_at:
+                df = math.nan
+            sp = T['flap_force_msgs/msg/ForceSetpoint'](
+                header=hdr, force=f, force_rate=df, force_accel=ddf, arc_length=0.0,
+                curvature_radius=math.inf)
+            w.write('/force_setpoint', ns, ts.serialize_cdr(sp, sp.__msgtype__))
+        m = T['geometry_msgs/msg/WrenchStamped'](header=hdr, wrench=T['geometry_msgs/msg/Wrench'](
+            force=V3(x=0.0, y=0.0, z=f), torque=V3(x=0.0, y=0.0, z=0.0)))
+        w.write('/force', ns + 1000, ts.serialize_cdr(m, m.__msgtype__))
+    w.close()
+
+
+def _ramp_reference(hold_max):
+    """Return t [s], the reference as the controller carries the setpoints [N], the force [N]."""
+    t = np.arange(1000) * 1e-3
+    t_sp = (np.arange(1000) // 5) * 5e-3
+    age = np.minimum(t - t_sp, hold_max)
+    f, df, ddf = _ramp(t_sp)
+    return t, f + df * age + 0.5 * ddf * age * age, _ramp(t)[0]
+
+
+def _largest_lag(hold_max):
+    """Return the error 4 ms after the last setpoint (t = 0.995 s), the age clipped [N]."""
+    a, h = 0.004, hold_max
+    return _ramp(0.995)[1] * (a - h) + 0.5 * RAMP_ACCEL * (a * a - h * h)
+
+
+@pytest.mark.parametrize('hold_max', [None, 0.0, 0.002, 0.02])
+def test_ramp_setpoint_is_held_with_its_derivatives(tmp_path, hold_max):
+    """The force follows a 200 Hz ramp setpoint exactly: ~0 error as the controller holds it.
+
+    Zero-order (hold_max 0, the former measure) the error is rate x age (ages 0-4 ms), up to
+    2.8 N here at 700 N/s; an age clipped at hold_max leaves about rate x (age - hold_max).
+    """
+    write_ramp_bag(tmp_path / 'b')
+    opts = ab.AnalysisOptions() if hold_max is None else ab.AnalysisOptions(
+        setpoint_hold_max=hold_max)
+    res = ab.analyze_bag(tmp_path / 'b', opts)
+    t, r, y = _ramp_reference(SETPOINT_HOLD_MAX if hold_max is None else hold_max)
+    core = tracking_metrics(t, r, y, settle_time=0.5)
+    m = res.metrics
+    assert m.samples == 1000 and res.skipped_non_finite == 0
+    for key in ('mean_abs_error', 'mean_abs_error_settled', 'rms_error', 'max_abs_error'):
+        np.testing.assert_allclose(getattr(m, key), getattr(core, key), rtol=1e-9, atol=1e-9,
+                                   err_msg=key)
+    if hold_max is None or hold_max == 0.02:
+        assert m.max_abs_error < 1e-9, m       # the reference the controller follows: exact
+    else:   # the lag at the largest age, 4 ms, after the last setpoint, the age clipped
+        np.testing.assert_allclose(m.max_abs_error, _largest_lag(hold_max), rtol=1e-9)
+    segs = res.to_dict()['segments']
+    assert [s['kind'] for s in segs] == ['start']   # a ramp with its derivatives: no steps
+    np.testing.assert_allclose(segs[0]['max_abs_error'], m.max_abs_error, rtol=1e-12, atol=1e-12)
+
+
+def test_ramp_cli_setpoint_hold_max(tmp_path):
+    write_ramp_bag(tmp_path / 'b')
+    figures = {}
+    for hold in ('0', '0.02'):
+        js = tmp_path / f'{hold}.json'
+        status, out, err = run_main(tmp_path / 'b', '--setpoint-hold-max', hold, '--json', js,
+                                    '-q')
+        assert status == 0, err
+        figures[hold] = json.loads(js.read_text())['bags'][0]
+    assert figures['0.02']['max_abs_error'] < 1e-9
+    np.testing.assert_allclose(figures['0']['max_abs_error'], _largest_lag(0.0), rtol=1e-9)
+    np.testing.assert_allclose(figures['0']['max_abs_error'], 2.8, rtol=0.01)   # rate x 4 ms
+    assert ab.build_parser().get_default('setpoint_hold_max') == SETPOINT_HOLD_MAX
+    status, _, err = run_main(tmp_path / 'b', '--setpoint-hold-max', '-1')
+    assert status == 2 and 'setpoint_hold_max must be >= 0' in err, err
+
+
+@pytest.mark.parametrize('hold_max', [0.0, 0.02])
+def test_setpoint_with_nan_rate_gives_no_reference(tmp_path, hold_max):
+    """The controller refuses a setpoint with a non-finite field: its samples are not counted.
+
+    Skipped and counted as non-finite; at hold_max 0 the rate is not used (the former figures).
+    """
+    write_ramp_bag(tmp_path / 'b', nan_rate_at=50)
+    res = ab.analyze_bag(tmp_path / 'b', ab.AnalysisOptions(setpoint_hold_max=hold_max))
+    t, r, y = _ramp_reference(hold_max)
+    keep = np.ones(t.size, bool)
+    if hold_max:
+        keep[250:255] = False    # held from setpoint 50
+    assert res.skipped_non_finite == 1000 - keep.sum()
+    assert res.metrics.samples == keep.sum()
+    core = tracking_metrics(t[keep], r[keep], y[keep])
+    for key in ('mean_abs_error', 'rms_error', 'max_abs_error'):
+        np.testing.assert_allclose(getattr(res.metrics, key), getattr(core, key), rtol=1e-9,
+                                   atol=1e-9, err_msg=key)
+
+
+def test_ramp_hold_carries_across_chunks(tmp_path, monkeypatch):
+    """Chunked streaming: the setpoint carried into the next chunk keeps its own stamp (its age)."""
+    write_ramp_bag(tmp_path / 'b')
+    whole = ab.analyze_bag(tmp_path / 'b', ab.AnalysisOptions(setpoint_hold_max=0.002)).metrics
+    monkeypatch.setattr(ab, 'CHUNK', 37)
+    chunked = ab.analyze_bag(tmp_path / 'b', ab.AnalysisOptions(setpoint_hold_max=0.002)).metrics
+    np.testing.assert_allclose(np.array(list(chunked.to_dict().values()), float),
+                               np.array(list(whole.to_dict().values()), float), rtol=1e-12)
+    np.testing.assert_allclose(chunked.max_abs_error, _largest_lag(0.002), rtol=1e-9)

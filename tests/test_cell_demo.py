@@ -36,6 +36,8 @@ def test_cell_demo_runs_the_path_and_reports(tmp_path, domain_id):
     # tracking error over the same samples), and the path's feasibility as the generator said it
     pe, te = summary['process_error'], summary['tracking_error_on_path']
     assert set(pe) == {'rms', 'max', 'mean_abs', 'samples'} and pe['samples'] > 1000, summary
+    # the tracking errors hold the setpoints as the controller does (its setpoint_hold_max)
+    assert summary['setpoint_hold_max'] == 0.02, summary
     assert pe['samples'] == te['samples'] and pe['rms'] > te['rms'], summary
     # the controller's own error over the same span, from its controller_state
     own = summary['controller_error_on_path']
@@ -142,3 +144,29 @@ def test_sigterm_stops_the_nodes_and_leaves_a_report(tmp_path, domain_id):
     for log in out.glob('*.log'):
         body = log.read_text()
         assert 'Traceback' not in body and '[FATAL]' not in body, (log.name, body[-2000:])
+
+
+@pytest.mark.parametrize('file_value, param, expected', [
+    (None, None, 0.02),                          # the controller's default
+    (0.03, None, 0.03),                          # its --params-file
+    (0.03, '0.05', 0.05),                        # --param wins over the file
+    (None, '0', 0.0),                            # zero-order
+    (None, '-1', 0.02),                          # refused by the controller: its default
+])
+def test_analysis_holds_setpoints_as_long_as_the_controller(tmp_path, file_value, param,
+                                                            expected):
+    """The report's errors carry the setpoints forward for the controller's setpoint_hold_max."""
+    import argparse
+
+    from flap_force_control.tools.cell_demo import _controller_hold_max
+
+    files = []
+    if file_value is not None:
+        f = tmp_path / 'controller.yaml'
+        f.write_text(f'/**:\n  ros__parameters:\n    setpoint_hold_max: {file_value}\n')
+        files.append(f)
+    params = ['setpoint_generator:setpoint_hold_max:=0.5']   # another node's: not the controller's
+    if param is not None:
+        params.append(f'controller:setpoint_hold_max:={param}')
+    got = _controller_hold_max(argparse.Namespace(param=params), files)
+    assert got == pytest.approx(expected)

@@ -8,6 +8,7 @@ import pytest
 
 from flap_force_control.metrics import (
     RATE_ESTIMATE_INTERVALS,
+    SETPOINT_HOLD_MAX,
     MetricsAccumulator,
     TrackingMetricsResult,
     WindowedMetrics,
@@ -15,8 +16,10 @@ from flap_force_control.metrics import (
     chattering_hf_rms,
     chattering_tv,
     highpass_sos,
+    hold_setpoint,
     tracking_metrics,
 )
+from flap_force_control.supervisor import LoopConfig, held_setpoint
 
 FS = 1000.0
 
@@ -332,3 +335,153 @@ def test_window_scalar_fast_path_equals_array_path():
 def test_window_scalar_rejects_non_finite(bad, match):
     with pytest.raises(ValueError, match=match):
         WindowedMetrics(1.0).add(*bad)
+
+
+# ---------------------------------------------------------------- setpoint hold with derivatives
+def _random_setpoints(seed, m=300, n=1500):
+    """Setpoints at about 200 Hz with jitter, gaps and repeated stamps; samples at about 1 kHz.
+
+    The samples start before the first setpoint and run past the last one.
+    """
+    rng = np.random.default_rng(seed)
+    dt = rng.choice([0.005, 0.005, 0.005, 0.0, 0.05], m) + rng.uniform(-1e-3, 1e-3, m)
+    t_sp = np.sort(np.cumsum(np.abs(dt)))
+    t_sp[10] = t_sp[9]        # two setpoints with one stamp: the later one wins
+    f = rng.uniform(10.0, 150.0, m)
+    rate = rng.normal(0.0, 500.0, m)
+    accel = rng.normal(0.0, 1e4, m)
+    t_b = np.sort(rng.uniform(t_sp[0] - 0.01, t_sp[-1] + 0.1, n))
+    t_b[5] = t_sp[20]         # a sample exactly on a setpoint's stamp: age 0
+    t_b.sort()
+    return t_sp, f, rate, accel, t_b, rng.normal(60.0, 5.0, n)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+@pytest.mark.parametrize('hold_max', [0.0, 0.002, SETPOINT_HOLD_MAX, 1.0])
+def test_hold_setpoint_is_held_setpoint_sample_by_sample(seed, hold_max):
+    t_sp, f, rate, accel, t_b, y = _random_setpoints(seed)
+    t, r, yk = hold_setpoint(t_sp, f, rate, accel, t_b, y, hold_max=hold_max)
+    expected_t, expected_r, expected_y = [], [], []
+    for tb, yb in zip(t_b, y, strict=True):
+        j = np.flatnonzero(t_sp <= tb)
+        if j.size == 0:
+            continue              # before the first setpoint: no reference
+        j = j[-1]
+        ref, _, _ = held_setpoint((f[j], rate[j], accel[j]), tb - t_sp[j], hold_max)
+        expected_t.append(tb)
+        expected_r.append(ref)
+        expected_y.append(yb)
+    assert t.size == len(expected_t) < t_b.size
+    np.testing.assert_allclose(t, expected_t, rtol=0, atol=0)
+    # the same operations in the same order as the controller's: equal to the bit
+    np.testing.assert_allclose(r, expected_r, rtol=0, atol=0)
+    np.testing.assert_allclose(yk, expected_y, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize('hold_max, expected', [
+    (0.02, [10.0, 11.05, 12.2, 12.2, 12.2]),
+    (0.01, [10.0, 11.05, 11.05, 11.05, 11.05]),
+    (0.0, [10.0, 10.0, 10.0, 10.0, 10.0]),
+    (1.0, [10.0, 11.05, 12.2, 16.25, 610.0]),
+])
+def test_hold_setpoint_clips_the_age_at_hold_max(hold_max, expected):
+    # F = 10 N, 100 N/s, 1000 N/s^2 at t = 0; samples before it are dropped
+    t, r, y = hold_setpoint([0.0], [10.0], [100.0], [1000.0], [-0.01, 0.0, 0.01, 0.02, 0.05, 1.0],
+                            np.arange(6.0), hold_max=hold_max)
+    np.testing.assert_allclose(t, [0.0, 0.01, 0.02, 0.05, 1.0])
+    np.testing.assert_allclose(y, [1.0, 2.0, 3.0, 4.0, 5.0])
+    np.testing.assert_allclose(r, expected, rtol=1e-12)
+
+
+def test_hold_setpoint_default_is_the_controllers():
+    assert SETPOINT_HOLD_MAX == LoopConfig().setpoint_hold_max == 0.02
+    t, r, _ = hold_setpoint([0.0], [10.0], [100.0], [0.0], [0.01, 0.5], [0.0, 0.0])
+    np.testing.assert_allclose(r, [11.0, 12.0])
+
+
+@pytest.mark.parametrize('seed', [0, 3])
+@pytest.mark.parametrize('columns', [1, 2])
+def test_hold_max_zero_is_align_by_time(seed, columns):
+    t_sp, f, rate, accel, t_b, y = _random_setpoints(seed)
+    if columns == 2:
+        y = np.column_stack((y, -y))
+    got = hold_setpoint(t_sp, f, rate, accel, t_b, y, hold_max=0.0)
+    old = align_by_time(t_sp, f, t_b, y)
+    for a, b in zip(got, old, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=0)
+    # refused derivatives do not matter at hold_max 0: exactly the zero-order figures
+    rate[::7] = np.nan
+    accel[::5] = np.inf
+    got = hold_setpoint(t_sp, f, rate, accel, t_b, y, hold_max=0.0, non_finite='refuse')
+    for a, b in zip(got, old, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize('hold_max', [0.0, 0.02])
+def test_hold_setpoint_on_a_ramp(hold_max):
+    """A 500 N/s ramp published at 200 Hz, held onto 1 kHz stamps.
+
+    With the default hold it is the ramp itself; zero-order it lags by rate x age (0..4 ms).
+    """
+    t_sp = np.arange(200) * 0.005
+    t_b = np.arange(1000) * 0.001
+    ramp = 40.0 + 500.0 * t_b
+    t, r, y = hold_setpoint(t_sp, 40.0 + 500.0 * t_sp, np.full(200, 500.0), np.zeros(200), t_b,
+                            ramp, hold_max=hold_max)
+    if hold_max:
+        np.testing.assert_allclose(r, ramp, atol=1e-9)
+    else:
+        lag = 500.0 * (t_b - t_sp[np.arange(1000) // 5])
+        np.testing.assert_allclose(y - r, lag, atol=1e-9)
+        np.testing.assert_allclose(np.max(y - r), 2.0, rtol=1e-9)
+
+
+@pytest.mark.parametrize('hold_max', [0.0, 0.02])
+def test_hold_setpoint_refuses_non_finite_derivatives_like_the_controller(hold_max):
+    # three setpoints; the middle one has a NaN rate, which the controller refuses (fault
+    # non_finite_setpoint, safe state): the samples held from it get no reference
+    t_b = np.arange(15) * 0.001
+    args = ([0.0, 0.005, 0.01], [10.0, 12.0, 14.0], [400.0, np.nan, 400.0], [0.0, 0.0, 0.0], t_b,
+            t_b)
+    with pytest.raises(ValueError, match='rate contains 1 non-finite'):
+        hold_setpoint(*args, hold_max=hold_max)
+    t, r, _ = hold_setpoint(*args, hold_max=hold_max, non_finite='refuse')
+    held = (t >= 0.005) & (t < 0.01 - 1e-12)
+    assert held.sum() == 5
+    if hold_max:
+        assert np.all(np.isnan(r[held]))
+        np.testing.assert_allclose(r[~held], 10.0 + 400.0 * t[~held], rtol=1e-12)  # the ramp
+    else:   # the derivatives are not used at hold_max 0: zero-order, the NaN does not matter
+        np.testing.assert_allclose(r, np.where(t < 0.005, 10.0, np.where(held, 12.0, 14.0)))
+
+
+def test_hold_setpoint_passes_a_non_finite_force_through():
+    t, r, _ = hold_setpoint([0.0, 1.0], [np.nan, 5.0], [0.0, 1.0], [0.0, 0.0], [0.5, 1.01],
+                            [0.0, 0.0])
+    assert math.isnan(r[0])
+    np.testing.assert_allclose(r[1], 5.01)
+
+
+@pytest.mark.parametrize('kw, match', [
+    ({'force': [1.0]}, 'force has 1 samples but t_setpoint has 2'),
+    ({'rate': [1.0, 2.0, 3.0]}, 'rate has 3 samples but t_setpoint has 2'),
+    ({'accel': [0.0]}, 'accel has 1 samples but t_setpoint has 2'),
+    ({'b': [1.0]}, 'b has 1 samples but t_b has 3'),
+    ({'rate': [0.0, float('nan')]}, r'rate contains 1 non-finite value\(s\)'),
+    ({'accel': [float('inf'), float('-inf')]}, r'accel contains 2 non-finite value\(s\)'),
+    ({'rate': [[0.0, 1.0]]}, 'rate must be one-dimensional'),
+    ({'hold_max': -0.001}, r'hold_max must be finite and >= 0 \[s\], got -0.001'),
+    ({'hold_max': float('nan')}, 'hold_max must be finite and >= 0'),
+    ({'hold_max': 'long'}, 'hold_max must be a number'),
+    ({'non_finite': 'ignore'}, "non_finite must be 'raise' or 'refuse', got 'ignore'"),
+    ({'t_setpoint': [1.0, 0.0]}, 't_setpoint must be non-decreasing'),
+    ({'t_setpoint': [0.0, float('nan')]}, 't_setpoint contains 1 non-finite'),
+    ({'t_b': [0.0, 2.0, 1.0]}, 't_b must be non-decreasing'),
+])
+def test_hold_setpoint_bad_input_names_the_problem(kw, match):
+    args = {'t_setpoint': [0.0, 1.0], 'force': [1.0, 2.0], 'rate': [0.0, 1.0],
+            'accel': [0.0, 0.0], 't_b': [0.0, 0.5, 1.5], 'b': [1.0, 2.0, 3.0]}
+    extra = {k: kw.pop(k) for k in ('hold_max', 'non_finite') if k in kw}
+    args.update(kw)
+    with pytest.raises(ValueError, match=match):
+        hold_setpoint(*args.values(), **extra)

@@ -280,3 +280,107 @@ def test_force_source_keeps_only_the_setpoints_it_needs(ros_context):
         assert kept[-1][1] == 2999.0
     finally:
         node.destroy_node()
+
+
+def test_force_source_holds_setpoints_with_their_derivatives(ros_context):
+    """Source force: a 200 Hz ramp setpoint is carried forward with its rate, as by the controller.
+
+    The force follows the 500 N/s ramp exactly at 1 kHz: ~0 error with the default hold (the
+    controller's setpoint_hold_max, 0.02 s); switched to 0 at run time, the zero-order figures of
+    before (rate x age, up to 500 N/s x 4 ms = 2 N), the same as the core's
+    :func:`~flap_force_control.metrics.align_by_time`. A negative hold is refused.
+    """
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from flap_force_common import ros as rc
+    from flap_force_control.metrics import align_by_time, tracking_metrics
+    from flap_force_control.nodes.metrics_node import MetricsNode
+    from flap_force_control.supervisor import LoopConfig
+    from flap_force_msgs.msg import ForceSetpoint
+
+    node = MetricsNode(context=ros_context, parameter_overrides=[
+        Parameter('source', value='force'), Parameter('window', value=10.0),
+        Parameter('publish_period', value=0.05)])
+    peer = Node('metrics_hold_peer', context=ros_context)
+    sp_pub = peer.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
+    f_pub = peer.create_publisher(WrenchStamped, 'force', rc.SENSOR_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(peer)
+    try:
+        assert node.get_parameter('setpoint_hold_max').value == LoopConfig().setpoint_hold_max
+        d = node.describe_parameters(['setpoint_hold_max'])[0]
+        assert 'rate and acceleration' in d.description and d.floating_point_range[0].to_value \
+            == 1.0
+        assert ros_helpers.spin_until(ex, lambda: f_pub.get_subscription_count() > 0
+                                      and sp_pub.get_subscription_count() > 0, 5)
+        t_sp = 100.0 + np.arange(40) * 0.005
+        for ts in t_sp:   # one at a time: the contract's setpoint QoS keeps only the latest
+            m = _stamp(ForceSetpoint(), ts)
+            m.force, m.force_rate = 40.0 + 500.0 * (ts - 100.0), 500.0
+            sp_pub.publish(m)
+            assert ros_helpers.spin_until(
+                ex, lambda ts=ts: node._sp_hist and node._sp_hist[-1][0] == ts, 5)
+        tf = 100.0 + np.arange(200) * 1e-3
+        y = 40.0 + 500.0 * (tf - 100.0)
+        for k in range(tf.size):
+            w = _stamp(WrenchStamped(), tf[k])
+            w.wrench.force.z = float(y[k])
+            assert _deliver(ex, f_pub, node, w, k + 1), k
+        assert ros_helpers.spin_until(ex, lambda: node.last_result is not None
+                                      and node.last_result.samples == tf.size, 10)
+        res = node.last_result
+        # the stamps carry whole nanoseconds: 500 N/s x 1 ns
+        assert res.max_abs_error < 1e-5 and res.rms_error < 1e-5, res
+        res = node.set_parameters([Parameter('setpoint_hold_max', value=-0.01)])[0]
+        assert not res.successful and node.get_parameter('setpoint_hold_max').value == 0.02
+        assert node.set_parameters([Parameter('setpoint_hold_max', value=0.0)])[0].successful
+        _, r, yk = align_by_time(t_sp, 40.0 + 500.0 * (t_sp - 100.0), tf, y)
+        expected = tracking_metrics(tf, r, yk)
+        assert ros_helpers.spin_until(ex, lambda: node.last_result.max_abs_error > 1.0, 5)
+        res = node.last_result
+        assert res.samples == tf.size
+        for name in ('mean_abs_error', 'rms_error', 'max_abs_error'):
+            np.testing.assert_allclose(getattr(res, name), getattr(expected, name), rtol=1e-5,
+                                       err_msg=name)
+        np.testing.assert_allclose(res.max_abs_error, 2.0, rtol=1e-5)
+        np.testing.assert_allclose(res.mean_abs_error, 1.0, rtol=1e-5)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+
+
+def test_force_source_leaves_out_samples_of_a_refused_setpoint(ros_context):
+    """A setpoint with a non-finite field has no reference (the controller refuses it).
+
+    The force samples it holds onto are left out of the figures, as analyze_bag leaves them out
+    (before, a setpoint with a NaN force made the window's tracking_metrics raise ValueError in the
+    publication timer).
+    """
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.parameter import Parameter
+
+    from flap_force_control.nodes.metrics_node import MetricsNode
+    from flap_force_msgs.msg import ForceSetpoint
+
+    node = MetricsNode(context=ros_context, parameter_overrides=[
+        Parameter('source', value='force'), Parameter('window', value=10.0)])
+    try:
+        for ts, f, rate in ((100.0, 40.0, 0.0), (100.05, 45.0, math.nan), (100.1, math.nan, 0.0),
+                            (100.15, 50.0, 0.0)):
+            m = _stamp(ForceSetpoint(), ts)
+            m.force, m.force_rate = f, rate
+            node._on_setpoint(m)
+        for k in range(200):
+            w = _stamp(WrenchStamped(), 100.0 + k * 1e-3)
+            w.wrench.force.z = 41.0
+            node._on_force(w)
+        res = node._result()
+        assert res.samples == 100   # 50 ms from the NaN rate, 50 ms from the NaN force left out
+        np.testing.assert_allclose(res.mean_abs_error, (50 * 1.0 + 50 * 9.0) / 100, rtol=1e-6)
+    finally:
+        node.destroy_node()

@@ -13,3 +13,4 @@
     chattering_tv_warn: 500.0                 # [V/s] range 0.0..1000000.0
     saturation_warn: 0.2                      # [-] range 0.0..1.0
     min_samples: 10                           # [-] range 2..10000000
+    setpoint_hold_max: 0.02                   # [s] range 0.0..1.0

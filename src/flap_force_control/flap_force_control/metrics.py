@@ -33,10 +33,23 @@ Definitions, for samples ``k = 0 .. n-1`` at times ``t_k`` (non-decreasing) [s]:
   acceleration limits and the preview shaping), apart from the tracking error against the
   published setpoint: :func:`process_error` gives its ``rms``, ``max`` (of ``|p|``) and
   ``mean_abs`` [N]; :func:`process_error_from_arc_length` first holds the setpoints' arc
-  length onto the force stamps (:func:`align_by_time`).
+  length onto the force stamps (:func:`align_by_time`, zero-order: the arc length is a position).
+
+Reference of a recorded run (metrics node with ``source`` ``force``, ``analyze_bag``, the cell
+demo): the setpoint messages come at their own rate (200 Hz), the force at 1 kHz. The reference
+at a force stamp ``t`` is the latest setpoint with ``t_j <= t`` carried forward with its own
+derivatives, as the controller carries it (:func:`flap_force_control.supervisor.held_setpoint`):
+``r = F_j + F'_j a + F''_j a^2 / 2`` with the age ``a = min(t - t_j, hold_max)``
+(:func:`hold_setpoint`; ``hold_max`` default :data:`SETPOINT_HOLD_MAX`, the controller's
+``setpoint_hold_max``), so the live figures measure what the offline harness
+(:func:`flap_force_control.harness.simulate_path`) measures. ``hold_max = 0`` gives the zero-order
+hold of :func:`align_by_time`, the former measure: on a ramp of rate ``F'`` it lags the reference
+the controller follows by up to ``F'`` times the setpoint period (several N at the hundreds of N/s
+of a blade's leading edge), an artefact of the message rate, not a tracking error.
 
 All functions check their inputs and raise :class:`ValueError` with a message naming the
-problem (mismatched lengths, non-monotone or non-finite time, non-finite data).
+problem (mismatched lengths, non-monotone or non-finite time, non-finite data, a negative
+``hold_max``).
 """
 
 from __future__ import annotations
@@ -46,6 +59,8 @@ from dataclasses import asdict, dataclass
 from typing import Optional, Tuple
 
 import numpy as np
+
+from flap_force_control.supervisor import LoopConfig
 
 __all__ = [
     'RATE_ESTIMATE_INTERVALS',
@@ -58,6 +73,8 @@ __all__ = [
     'MetricsAccumulator',
     'WindowedMetrics',
     'align_by_time',
+    'SETPOINT_HOLD_MAX',
+    'hold_setpoint',
     'ProcessErrorResult',
     'process_error',
     'process_error_from_arc_length',
@@ -68,6 +85,13 @@ __all__ = [
 #: Number of leading sample intervals whose median defines the command's sample rate for
 #: the high-pass filter (batch and streaming use the same prefix, so they agree exactly).
 RATE_ESTIMATE_INTERVALS = 1000
+
+#: Longest age a setpoint is carried forward by :func:`hold_setpoint` by default [s]: the
+#: controller's own (``LoopConfig.setpoint_hold_max``, its ``setpoint_hold_max`` parameter).
+SETPOINT_HOLD_MAX = LoopConfig.setpoint_hold_max
+
+#: What :func:`hold_setpoint` does with a non-finite rate or acceleration.
+NON_FINITE_CHOICES = ('raise', 'refuse')
 
 _HP_ORDER = 2
 
@@ -586,7 +610,7 @@ def tracking_metrics(t, reference, measured, command=None, limited=None, *,
         Sample times [s], non-decreasing.
     reference : array_like, shape (n,)
         Reference force ``r`` [N] (the setpoint as the controller saw it, see
-        :func:`align_by_time`).
+        :func:`hold_setpoint`).
     measured : array_like, shape (n,)
         Measured force ``y`` [N].
     command : array_like, shape (n,), optional
@@ -837,10 +861,10 @@ class WindowedMetrics:
 def align_by_time(t_a, a, t_b, b):
     """Hold signal ``a`` (zero-order) onto the time stamps of signal ``b``.
 
-    For each ``t_b[i]`` the value of ``a`` is its latest sample with ``t_a[j] <= t_b[i]``:
-    the setpoint as the controller sees it when each force sample arrives (``a`` = setpoint,
-    ``b`` = force). Samples of ``b`` before the first sample of ``a`` have no reference and
-    are dropped.
+    For each ``t_b[i]`` the value of ``a`` is its latest sample with ``t_a[j] <= t_b[i]``
+    (e.g. ``a`` = the setpoints' arc length, ``b`` = force). Samples of ``b`` before the first
+    sample of ``a`` have no reference and are dropped. The setpoint force as the controller
+    carries it between messages, with its derivatives, is :func:`hold_setpoint`.
 
     Parameters
     ----------
@@ -890,6 +914,119 @@ def align_by_time(t_a, a, t_b, b):
     j = np.searchsorted(t_a, t_b, side='right') - 1
     keep = j >= 0
     return t_b[keep], a[j[keep]], b[keep]
+
+
+def _derivative(name: str, x, n: int, non_finite: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise ValueError(f'{name} must be one-dimensional, got shape {arr.shape}')
+    if arr.shape[0] != n:
+        raise ValueError(f'{name} has {arr.shape[0]} samples but t_setpoint has {n}: lengths '
+                         'must match')
+    if non_finite == 'raise' and not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise ValueError(f'{name} contains {bad} non-finite value(s) (NaN or inf); '
+                         "non_finite='refuse' gives those setpoints no reference")
+    return arr
+
+
+def hold_setpoint(t_setpoint, force, rate, accel, t_b, b, *, hold_max=SETPOINT_HOLD_MAX,
+                  non_finite='raise'):
+    """Hold setpoints onto the stamps of ``b`` with their derivatives, as the controller does.
+
+    For each ``t_b[i]`` the latest setpoint ``j`` with ``t_setpoint[j] <= t_b[i]`` (as
+    :func:`align_by_time`) is carried forward by its age ``a = t_b[i] - t_setpoint[j]``, clipped
+    to ``[0, hold_max]``, with its rate and acceleration (second-order hold):
+    ``r = F_j + F'_j a + F''_j a^2 / 2``, sample by sample what
+    :func:`flap_force_control.supervisor.held_setpoint` gives the controller between setpoint
+    messages. ``hold_max = 0`` is exactly the zero-order hold of :func:`align_by_time`.
+
+    Parameters
+    ----------
+    t_setpoint : array_like, shape (m,)
+        Setpoint stamps [s], non-decreasing (equal stamps: the later setpoint wins).
+    force : array_like, shape (m,)
+        Setpoint force ``F`` [N]. A non-finite force passes through as the reference of the
+        samples it is held onto (as in :func:`align_by_time`), for the caller to drop and count.
+    rate : array_like, shape (m,)
+        Its rate ``F'`` [N/s] (``ForceSetpoint.force_rate``).
+    accel : array_like, shape (m,)
+        Its acceleration ``F''`` [N/s^2] (``ForceSetpoint.force_accel``).
+    t_b : array_like, shape (n,)
+        Stamps the setpoints are held onto [s], non-decreasing (e.g. the force samples').
+    b : array_like, shape (n,) or (n, k)
+        Signal on ``t_b`` (e.g. measured force [N]), returned for the kept stamps.
+    hold_max : float, optional
+        Longest age a setpoint is carried forward [s], >= 0; default :data:`SETPOINT_HOLD_MAX`,
+        the controller's ``setpoint_hold_max``. Older than that, the setpoint stays at its value
+        at ``hold_max`` (as in the controller); 0: zero-order hold.
+    non_finite : {'raise', 'refuse'}, optional
+        A non-finite ``rate`` or ``accel``: ``'raise'`` (default) raises ValueError;
+        ``'refuse'`` gives the samples held from that setpoint a NaN reference, as the controller
+        refuses a setpoint with a non-finite field (fault ``non_finite_setpoint``, valve in its
+        safe state: there is no reference to track). With ``hold_max = 0`` the derivatives are not
+        used, and under ``'refuse'`` do not matter (the zero-order figures, exactly).
+
+    Returns
+    -------
+    t : numpy.ndarray, shape (n_kept,)
+        The kept stamps of ``b`` [s] (``t_b[i] >= t_setpoint[0]``).
+    reference : numpy.ndarray, shape (n_kept,)
+        The held setpoint at ``t`` [N].
+    b_kept : numpy.ndarray, shape (n_kept,) or (n_kept, k)
+        The kept samples of ``b``.
+
+    Raises
+    ------
+    ValueError
+        Mismatched lengths, non-monotone or non-finite stamps, a non-finite rate or acceleration
+        (``non_finite='raise'``), a negative or non-finite ``hold_max``, an unknown ``non_finite``.
+
+    Examples
+    --------
+    A 100 N/s ramp published every 5 ms, held onto 1 ms stamps:
+
+    >>> t, r, _ = hold_setpoint([0.0, 0.005], [10.0, 10.5], [100.0, 100.0], [0.0, 0.0],
+    ...                         [0.0, 0.002, 0.004, 0.005, 0.007], [0, 1, 2, 3, 4])
+    >>> np.round(r, 6).tolist()
+    [10.0, 10.2, 10.4, 10.5, 10.7]
+    >>> hold_setpoint([0.0, 0.005], [10.0, 10.5], [100.0, 100.0], [0.0, 0.0],
+    ...               [0.0, 0.002, 0.004, 0.005, 0.007], [0, 1, 2, 3, 4], hold_max=0.0)[1].tolist()
+    [10.0, 10.0, 10.0, 10.5, 10.5]
+    """
+    if non_finite not in NON_FINITE_CHOICES:
+        raise ValueError(f"non_finite must be 'raise' or 'refuse', got {non_finite!r}")
+    try:
+        hm = float(hold_max)
+    except (TypeError, ValueError):
+        raise ValueError(f'hold_max must be a number [s], got {hold_max!r}') from None
+    if not math.isfinite(hm) or hm < 0.0:
+        raise ValueError(f'hold_max must be finite and >= 0 [s], got {hold_max!r}')
+    t_a = _check_time(t_setpoint, 't_setpoint')
+    f = np.asarray(force, dtype=float)
+    if f.ndim == 0:
+        f = f.reshape(1)
+    if f.ndim != 1:
+        raise ValueError(f'force must be one-dimensional, got shape {f.shape}')
+    if f.shape[0] != t_a.size:
+        raise ValueError(f'force has {f.shape[0]} samples but t_setpoint has {t_a.size}: '
+                         'lengths must match')
+    df = _derivative('rate', rate, t_a.size, non_finite)
+    ddf = _derivative('accel', accel, t_a.size, non_finite)
+    bad = ~(np.isfinite(df) & np.isfinite(ddf))
+    if bad.any():   # non_finite == 'refuse'
+        f, df, ddf = f.copy(), df.copy(), ddf.copy()
+        if hm > 0.0:
+            f[bad] = np.nan
+        df[bad] = ddf[bad] = 0.0
+    # the held setpoint's stamp rides along as a column: the age of each sample
+    t, held, b_kept = align_by_time(t_a, np.column_stack((f, df, ddf, t_a)), t_b, b)
+    age = np.clip(t - held[:, 3], 0.0, hm)
+    # the same operations, in the same order, as supervisor.held_setpoint (equal to the bit)
+    r = held[:, 0] + held[:, 1] * age + 0.5 * held[:, 2] * age * age
+    return t, r, b_kept
 
 
 # --------------------------------------------------------------------------------------

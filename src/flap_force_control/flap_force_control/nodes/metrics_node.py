@@ -6,9 +6,14 @@ tools (``reproduce_paper``, ``analyze_bag``) use, so live and offline figures ag
 Samples come from ``controller_state`` (reference, measured force, command before and after
 limiting, one sample per control period) when ``source`` is ``controller_state`` (default). With
 ``source`` = ``force`` the window holds the ``force`` samples, and at each publication
-``force_setpoint`` is held onto their stamps with :func:`~flap_force_control.metrics.align_by_time`,
-the function ``analyze_bag`` uses, over every setpoint received so far; chattering and saturation
-come from ``valve_command`` on its own stamps (a second window of the same length, combined with
+``force_setpoint`` is held onto their stamps with :func:`~flap_force_control.metrics.hold_setpoint`,
+the function ``analyze_bag`` uses, over every setpoint received so far: each setpoint carried
+forward with its ``force_rate`` and ``force_accel`` for at most ``setpoint_hold_max`` (default the
+controller's, 0.02 s), as the controller carries it between messages (0: held zero-order until the
+next one, the former measure, which on a fast ramp adds up to rate x setpoint period to the error).
+A setpoint with a non-finite field gives the force samples it holds onto no reference (the
+controller refuses it): they are left out. Chattering and saturation come from ``valve_command`` on
+its own stamps (a second window of the same length, combined with
 :func:`~flap_force_control.metrics.combine_metrics` exactly as ``analyze_bag`` does). Aligning at
 publication rather than on arrival keeps the live figures those of the offline analysis when
 setpoints arrive late or out of turn (a reliable sample repaired after the writer's heartbeat, or an
@@ -33,10 +38,11 @@ from flap_force_common.config import ConfigMixin
 from flap_force_common.params import ParamSpec, config_from_values
 from flap_force_control.metrics import (
     WindowedMetrics,
-    align_by_time,
     combine_metrics,
+    hold_setpoint,
     tracking_metrics,
 )
+from flap_force_control.supervisor import LoopConfig
 from flap_force_msgs.msg import ControllerState, ForceSetpoint, TrackingMetrics, ValveCommand
 
 
@@ -54,7 +60,8 @@ class MetricsNodeConfig(ConfigMixin):
 
     ``window`` and ``publish_period`` [s], ``hf_cutoff`` [Hz], ``mean_abs_error_warn`` and
     ``mean_abs_error_error`` [N], ``chattering_tv_warn`` [V/s], ``saturation_warn`` [-] (share of
-    limited commands), ``min_samples`` [-]; see :data:`SPECS` for each one's meaning and range.
+    limited commands), ``min_samples`` [-], ``setpoint_hold_max`` [s] (default the controller's
+    ``LoopConfig.setpoint_hold_max``); see :data:`SPECS` for each one's meaning and range.
     """
 
     source: str = 'controller_state'
@@ -66,6 +73,7 @@ class MetricsNodeConfig(ConfigMixin):
     chattering_tv_warn: float = 500.0    # [V/s]
     saturation_warn: float = 0.2         # [-]
     min_samples: int = 10                # [-]
+    setpoint_hold_max: float = LoopConfig.setpoint_hold_max   # [s]
 
     _prefix_reason = False
 
@@ -96,6 +104,10 @@ SPECS = [
     _spec('saturation_warn', 'Share of limited commands above which /diagnostics warns.', '-',
           0.0, 1.0),
     _spec('min_samples', 'Fewest samples in the window for a published figure.', '-', 2, 10**7),
+    _spec('setpoint_hold_max', 'Source force: longest time a setpoint is carried forward onto the '
+          'force stamps with its rate and acceleration, as the controller carries it (set it to '
+          "the controller's setpoint_hold_max; 0: held zero-order until the next setpoint).", 's',
+          0.0, 1.0),
 ]
 SPECS_BY_NAME = {s.name: s for s in SPECS}
 
@@ -132,7 +144,7 @@ class MetricsNode(Node):
         self.safe_state_events = 0
         self._in_safe_state = False
         self._last_sample_t = -math.inf
-        # (stamp [s], force [N]) of the setpoints (source force)
+        # (stamp [s], force [N], rate [N/s], accel [N/s^2]) of the setpoints (source force)
         self._sp_hist = collections.deque()
         self.last_result = None
         self.add_on_set_parameters_callback(self._on_set)
@@ -198,7 +210,7 @@ class MetricsNode(Node):
         t = rc.stamp_to_sec(msg.header.stamp)
         if not math.isfinite(t):
             return
-        self._sp_hist.append((t, msg.force))
+        self._sp_hist.append((t, msg.force, msg.force_rate, msg.force_accel))
         keep_after = t - self.values['window'] - SETPOINT_KEEP_MARGIN
         while len(self._sp_hist) >= 2 and self._sp_hist[1][0] <= keep_after:
             self._sp_hist.popleft()
@@ -223,8 +235,10 @@ class MetricsNode(Node):
     def _result(self):
         """Compute the window's metrics, or None below ``min_samples``.
 
-        With ``source`` = ``force`` the setpoints are held onto the force stamps now, and chattering
-        and saturation come from the command window (its own stamps), as offline.
+        With ``source`` = ``force`` the setpoints are held onto the force stamps now (with their
+        derivatives, for at most ``setpoint_hold_max``; samples held from a setpoint with a
+        non-finite field have no reference and are left out), and chattering and saturation come
+        from the command window (its own stamps), as offline.
         """
         if self.values['source'] != 'force':
             if len(self.window) < self.values['min_samples']:
@@ -236,7 +250,11 @@ class MetricsNode(Node):
         sp = np.array(self._sp_hist)
         if np.any(np.diff(sp[:, 0]) < 0):   # several setpoint publishers: order by stamp
             sp = sp[np.argsort(sp[:, 0], kind='stable')]
-        tk, r, yk = align_by_time(sp[:, 0], sp[:, 1], t, y)
+        tk, r, yk = hold_setpoint(sp[:, 0], sp[:, 1], sp[:, 2], sp[:, 3], t, y,
+                                  hold_max=self.values['setpoint_hold_max'], non_finite='refuse')
+        ok = np.isfinite(r)
+        if not ok.all():   # a refused setpoint (non-finite field): no reference, as the controller
+            tk, r, yk = tk[ok], r[ok], yk[ok]
         if tk.size < self.values['min_samples']:
             return None
         res = tracking_metrics(tk, r, yk, settle_time=self.window.settle_time,

@@ -4,6 +4,7 @@ Usage::
 
     ros2 run flap_force_control analyze_bag BAG [BAG ...] [--json FILE] [--plots DIR]
         [--report FILE] [--settle-time S] [--hf-cutoff HZ] [--namespace NS]
+        [--setpoint-hold-max S]
 
 Each BAG is a rosbag2 directory (mcap or sqlite3, written by the ``recorder`` node or
 ``ros2 bag record``) or a bare ``.mcap``/``.db3`` file. Message definitions are taken
@@ -11,10 +12,14 @@ from the bag itself, so ``flap_force_msgs`` need not be installed.
 
 What is computed (definitions in :mod:`flap_force_control.metrics`):
 
-* tracking errors on the time base of ``force`` (``header.stamp``), with the setpoint
-  ``force_setpoint.force`` held (zero-order) onto the force stamps as the controller sees
-  it (:func:`metrics.align_by_time`); force samples before the first setpoint are not
-  counted;
+* tracking errors on the time base of ``force`` (``header.stamp``) against the setpoint as the
+  controller carries it (:func:`metrics.hold_setpoint`): the latest ``force_setpoint`` at each
+  force stamp, carried forward with its ``force_rate`` and ``force_accel`` for at most
+  ``--setpoint-hold-max`` (default 0.02 s, the controller's ``setpoint_hold_max``; 0: held
+  zero-order until the next setpoint, the former measure, which on a fast ramp adds up to
+  rate x setpoint period to the error); force samples before the first setpoint are not counted,
+  nor those held from a setpoint with a non-finite field (the controller refuses it; counted in
+  ``skipped_non_finite``);
 * chattering and saturation on the time base of ``valve_command`` (its own stamps:
   voltage and ``limited``); without ``valve_command`` the command of ``controller_state``
   is used (``limited`` = command differs from command_raw);
@@ -63,10 +68,12 @@ from flap_force_control.bagio import (
     recovery_hint,
 )
 from flap_force_control.metrics import (
+    SETPOINT_HOLD_MAX,
     MetricsAccumulator,
     TrackingMetricsResult,
     align_by_time,
     combine_metrics,
+    hold_setpoint,
 )
 
 __all__ = ['AnalysisOptions', 'BagAnalysis', 'analyze_bag', 'main']
@@ -103,6 +110,10 @@ class AnalysisOptions(ConfigMixin):
         ``header.frame_id`` the force samples must have; samples in another frame are
         skipped and counted (``skipped_wrong_frame``), not mixed in. None: the frame of the
         first force sample.
+    setpoint_hold_max : float
+        Longest time a setpoint is carried forward onto the force stamps with its rate and
+        acceleration [s] (:func:`metrics.hold_setpoint`); default the controller's
+        ``setpoint_hold_max``. 0: zero-order hold until the next setpoint.
     """
 
     settle_time: float = 0.5
@@ -114,6 +125,7 @@ class AnalysisOptions(ConfigMixin):
     start: Optional[float] = None
     end: Optional[float] = None
     force_frame: Optional[str] = None
+    setpoint_hold_max: float = SETPOINT_HOLD_MAX
 
     _prefix_reason = False
 
@@ -127,6 +139,8 @@ class AnalysisOptions(ConfigMixin):
             return f'step_threshold must be > 0 [N], got {self.step_threshold}'
         if self.time_source not in ('header', 'receive'):
             return f"time_source must be 'header' or 'receive', got {self.time_source!r}"
+        if not (math.isfinite(self.setpoint_hold_max) and self.setpoint_hold_max >= 0):
+            return f'setpoint_hold_max must be >= 0 [s], got {self.setpoint_hold_max}'
         if self.max_plot_points < 10:
             return f'max_plot_points must be >= 10, got {self.max_plot_points}'
         for name in ('start', 'end'):
@@ -302,7 +316,11 @@ GAP_FACTOR = 1.5
 
 
 class _SetpointTrack:
-    """Setpoint records in a stream with segment detection; ZOH of (force, segment id)."""
+    """Setpoint records in a stream with segment detection.
+
+    Held onto stamps: the force with its derivatives (:func:`metrics.hold_setpoint`), the segment
+    id zero-order.
+    """
 
     def __init__(self, stream: _Stream, t0_ns: int, step_threshold: float, opts: AnalysisOptions):
         self.stream = stream
@@ -310,7 +328,8 @@ class _SetpointTrack:
         self.thr = step_threshold
         self.opts = opts
         self.segments: List[Segment] = []
-        self.carry: Optional[Tuple[int, float, int]] = None   # last (stamp, force, seg)
+        # last (stamp, force, rate, accel, seg)
+        self.carry: Optional[Tuple[int, float, float, float, int]] = None
         self._prev = None  # (stamp, force, rate, arc, accel)
         self._dt_min = math.inf   # shortest interval between setpoints seen [s]
 
@@ -351,20 +370,27 @@ class _SetpointTrack:
         return len(self.segments) - 1
 
     def hold_onto(self, t_ns: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Setpoint force and segment id held onto sorted stamps; returns keep mask too."""
+        """Hold the reference and the segment id onto sorted stamps; return the keep mask too.
+
+        The reference is the setpoint force carried forward with its rate and acceleration for
+        at most ``setpoint_hold_max`` (NaN where held from a setpoint with a non-finite field),
+        the segment id is held zero-order.
+        """
         recs = self.stream.take_until(int(t_ns[-1]))
-        rows = [(r[0], r[1], self._segment_of(r)) for r in recs]
+        rows = [(r[0], r[1], r[2], r[4], self._segment_of(r)) for r in recs]
         if self.carry is not None:
             rows.insert(0, self.carry)
         if not rows:
             return np.zeros(0, bool), np.zeros(0), np.zeros(0, int)
         self.carry = rows[-1]
         ts = np.array([(r[0] - self.t0_ns) * 1e-9 for r in rows])
-        vals = np.array([[r[1], r[2]] for r in rows], float)
+        vals = np.array([r[1:] for r in rows], float)
         tb = (t_ns - self.t0_ns) * 1e-9
-        t_kept, held, _ = align_by_time(ts, vals, tb, np.arange(tb.size, dtype=float))
+        _, ref, _ = hold_setpoint(ts, vals[:, 0], vals[:, 1], vals[:, 2], tb, tb,
+                                  hold_max=self.opts.setpoint_hold_max, non_finite='refuse')
+        _, seg, _ = align_by_time(ts, vals[:, 3], tb, tb)
         keep = tb >= ts[0]
-        return keep, held[:, 0], held[:, 1].astype(int)
+        return keep, ref, seg.astype(int)
 
 
 def _decimator(count: int, max_points: int) -> int:
@@ -851,6 +877,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='analyse from this time on [s, from the first force sample]')
     p.add_argument('--end', type=float, default=None,
                    help='analyse up to this time [s, from the first force sample]')
+    p.add_argument('--setpoint-hold-max', type=float, default=SETPOINT_HOLD_MAX, metavar='S',
+                   help='longest time a setpoint is carried forward onto the force stamps with '
+                        "its rate and acceleration [s] (default {:g}, the controller's "
+                        'setpoint_hold_max; 0: zero-order hold)'.format(SETPOINT_HOLD_MAX))
     p.add_argument('--force-frame', default=None, metavar='FRAME',
                    help='header.frame_id of the force samples; samples in another frame are '
                         'skipped and counted (default: the frame of the first force sample)')
@@ -866,7 +896,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                namespace=args.namespace, step_threshold=args.step_threshold,
                                max_plot_points=args.max_plot_points,
                                time_source=args.time_source, start=args.start, end=args.end,
-                               force_frame=args.force_frame)
+                               force_frame=args.force_frame,
+                               setpoint_hold_max=args.setpoint_hold_max)
     except ValueError as err:
         print(f'analyze_bag: {err}', file=sys.stderr)
         return 2

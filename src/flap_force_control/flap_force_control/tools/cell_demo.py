@@ -457,8 +457,11 @@ def main(argv=None) -> int:
     from flap_force_control.bagio import BagError
 
     from .analyze_bag import AnalysisOptions, analyze_bag, format_table, make_figures, make_report
+
+    # the recorded setpoints are carried forward with their derivatives as the controller did
+    hold_max = _controller_hold_max(args, params_files.get('controller', []))
     try:
-        result = analyze_bag(bag, AnalysisOptions())
+        result = analyze_bag(bag, AnalysisOptions(setpoint_hold_max=hold_max))
     except BagError as exc:
         log(f'cannot analyse the run: {exc}; process logs are in {out}')
         return status or 1
@@ -473,7 +476,8 @@ def main(argv=None) -> int:
     m = whole
     if path_segs:
         t_a, t_b = path_segs[0]['t_start'], path_segs[-1]['t_end']
-        m = analyze_bag(bag, AnalysisOptions(start=t_a, end=t_b)).metrics
+        m = analyze_bag(bag, AnalysisOptions(start=t_a, end=t_b,
+                                             setpoint_hold_max=hold_max)).metrics
     faults = None
     try:
         faults = int(float(monitor.controller.get('fault_count', '')))
@@ -484,7 +488,8 @@ def main(argv=None) -> int:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                 for k, v in d.items()}
     path_quality = _path_quality(bag, path_file, args, params_files.get('setpoint_generator', []),
-                                 t_a if path_segs else None, t_b if path_segs else None)
+                                 t_a if path_segs else None, t_b if path_segs else None,
+                                 hold_max)
     summary = {
         'controller': law,
         'params_files': {n: [str(f) for f in fs] for n, fs in params_files.items()},
@@ -498,6 +503,9 @@ def main(argv=None) -> int:
         'chattering_tv': m.chattering_tv,
         'chattering_hf_rms': m.chattering_hf_rms,
         'saturation_fraction': m.saturation_fraction,
+        # the tracking errors are against the setpoint carried forward with its rate and
+        # acceleration for at most this long [s], as the controller did (its setpoint_hold_max)
+        'setpoint_hold_max': hold_max,
         # the force against the unshaped process target (strategy force in [f_min, f_max] at
         # each arc length, before the reference filter, its limits and the preview shaping)
         'process_error': clean(path_quality['process_error']),
@@ -582,8 +590,6 @@ def _generator_values(path_file: Path, args, files) -> dict:
     Its defaults, then what the demo sets, its ``--params-file`` files and ``--param``
     overrides, in the order the node's command line applies them.
     """
-    import yaml
-
     from flap_force_control.setpoint_runner import SPECS
 
     values = {s.name: s.default for s in SPECS}
@@ -596,34 +602,68 @@ def _generator_values(path_file: Path, args, files) -> dict:
     for k, v in (('mode', 'path'), ('path_file', str(path_file)),
                  ('feed_override', args.feed_override), ('start_delay', args.start_delay)):
         put(k, v)
-    for f in files:
-        doc = yaml.safe_load(Path(f).read_text()) or {}
-        for key, section in doc.items() if isinstance(doc, dict) else ():
-            if key in ('/**', 'setpoint_generator', '/setpoint_generator') and \
-                    isinstance(section, dict):
-                for name, value in (section.get('ros__parameters') or {}).items():
-                    put(name, value)
-    for item in args.param:
-        target, _, assignment = item.partition(':')
-        name, _, text = assignment.partition(':=')
-        if target == 'setpoint_generator':
-            put(name, yaml.safe_load(text))
+    _apply_overrides('setpoint_generator', files, args.param, put)
     return values
 
 
-def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
+def _apply_overrides(node: str, files, params, put) -> None:
+    """Call ``put(name, value)`` for what ``node``'s parameter files, then ``--param``, set."""
+    import yaml
+
+    for f in files:
+        doc = yaml.safe_load(Path(f).read_text()) or {}
+        for key, section in doc.items() if isinstance(doc, dict) else ():
+            if key in ('/**', node, '/' + node) and isinstance(section, dict):
+                for name, value in (section.get('ros__parameters') or {}).items():
+                    put(name, value)
+    for item in params:
+        target, _, assignment = item.partition(':')
+        name, _, text = assignment.partition(':=')
+        if target == node:
+            put(name, yaml.safe_load(text))
+
+
+def _controller_hold_max(args, files) -> float:
+    """Return the controller's ``setpoint_hold_max`` of this run [s].
+
+    Its default, then its ``--params-file`` files and ``--param`` overrides: the analysis carries
+    the recorded setpoints forward as long as the controller did (a value the controller would
+    refuse falls back to the default).
+    """
+    from flap_force_control.supervisor import LoopConfig
+
+    got = {'v': LoopConfig.setpoint_hold_max}
+
+    def put(name, value):
+        if name == 'setpoint_hold_max':
+            got['v'] = value
+    _apply_overrides('controller', files, args.param, put)
+    try:
+        v = float(got['v'])
+    except (TypeError, ValueError):
+        return LoopConfig.setpoint_hold_max
+    return v if math.isfinite(v) and 0.0 <= v <= 1.0 else LoopConfig.setpoint_hold_max
+
+
+def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b,
+                  hold_max: float) -> dict:
     """Process error along the path span and the path's feasibility, from the recorded bag.
 
     The process target at each force sample is the unshaped target
     (:meth:`~flap_force_control.setpoint.PathSetpoint.target_force`) at the arc length of the
-    latest setpoint, computed by :func:`~flap_force_control.metrics.process_error_from_arc_length`
-    (the metrics core) with the generator's own parameters (:func:`_generator_values`).
+    latest setpoint (zero-order: a position), computed by
+    :func:`~flap_force_control.metrics.process_error_from_arc_length` (the metrics core) with the
+    generator's own parameters (:func:`_generator_values`). The tracking error over the same
+    samples is against the setpoint carried forward with its derivatives for at most
+    ``hold_max`` [s] (:func:`~flap_force_control.metrics.hold_setpoint`), as the controller and
+    the offline harness carry it.
     """
     import numpy as np
 
     from flap_force_control.bagio import find_topic, open_reader
     from flap_force_control.metrics import (
         ProcessErrorResult,
+        hold_setpoint,
         process_error,
         process_error_from_arc_length,
     )
@@ -651,10 +691,11 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
         probe.close()
     fs = _Stream(bag, None, 'header', names['force'], lambda m: (float(m.wrench.force.z),))
     ss = _Stream(bag, None, 'header', names['force_setpoint'],
-                 lambda m: (float(m.arc_length), float(m.force)))
+                 lambda m: (float(m.arc_length), float(m.force), float(m.force_rate),
+                            float(m.force_accel)))
     try:
         f = np.array([r for c in fs.chunks() for r in c], dtype=float).reshape(-1, 2)
-        sp = np.array([r for c in ss.chunks() for r in c], dtype=float).reshape(-1, 3)
+        sp = np.array([r for c in ss.chunks() for r in c], dtype=float).reshape(-1, 5)
     finally:
         fs.close()
         ss.close()
@@ -670,8 +711,13 @@ def _path_quality(bag: Path, path_file: Path, args, files, t_a, t_b) -> dict:
     keep = (tf >= t_a) & (tf <= t_b) & (s_mm < ps.path.length / 1e-3 - 1e-6)
     out['process_error'] = process_error_from_arc_length(
         ts, sp[:, 1], tf[keep], f[keep, 1], ps.target_force).to_dict()
-    # the tracking error over the same samples, to compare with the offline harness
-    out['tracking_error_on_path'] = process_error(sp[j[keep], 2], f[keep, 1]).to_dict()
+    # the tracking error over the same samples against the setpoint as the controller carries it
+    # (with its derivatives), to compare with the offline harness; a setpoint with a non-finite
+    # field (refused by the controller) gives no reference
+    _, r_on, y_on = hold_setpoint(ts, sp[:, 2], sp[:, 3], sp[:, 4], tf[keep], f[keep, 1],
+                                  hold_max=hold_max, non_finite='refuse')
+    ok = np.isfinite(r_on)
+    out['tracking_error_on_path'] = process_error(r_on[ok], y_on[ok]).to_dict()
     # the controller's own error over the same span: each controller_state holds the reference
     # and the measurement of one step, so gaps in the record (a recorder starved of CPU keeps
     # every few best-effort messages) drop samples but cannot bias it, while the figures above
