@@ -177,7 +177,7 @@ def test_validate_refuses_a_restart_inside_the_region(kw, words):
 
 
 def test_on_by_default_and_the_composite_gain_inert_without_it():
-    """Default: the observer at 25 rad/s with the gated composite law, k 2.7e3.
+    """Default: the observer at 25 rad/s with the gated composite law (3.0e-3 s), k 2.0e3.
 
     ``observer_bandwidth`` 0 is the paper's law; with the observer off the composite gain has
     nothing to act on, so the default's composite gain with ``observer_bandwidth`` 0 gives the
@@ -186,7 +186,7 @@ def test_on_by_default_and_the_composite_gain_inert_without_it():
     """
     c = AFSMCConfig()
     assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max, c.k) == (
-        25.0, 5.6e-4, 0.72, 2.7e3)
+        25.0, 3.0e-3, 0.72, 2.0e3)
     a = make_controller('afsmc', {'observer_bandwidth': 0.0, 'composite_gain': 0.0}, NOMINAL)
     b = make_controller('afsmc', {'observer_bandwidth': 0.0}, NOMINAL)
     on = make_controller('afsmc', {}, NOMINAL)
@@ -380,7 +380,7 @@ def test_node_parameter_spec():
     assert spec.min == 0.0 and spec.max >= 1e3
     assert 'observer' in spec.description and '0: off' in spec.description
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
-    assert spec.unit == 's' and spec.default == 5.6e-4 and spec.min == 0.0
+    assert spec.unit == 's' and spec.default == 3.0e-3 and spec.min == 0.0
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_restart']
     assert spec.default == 1.0 and spec.min == 1.0 and spec.allow_inf
     assert 'adapt_limit' in spec.description

@@ -46,7 +46,7 @@
       transfer_time: 0.05                     # [s] range 0.0001..10.0
     afsmc:
       c1: 80.0                                # [1/s] range 0.01..10000.0
-      k: 2700.0                               # [N/s^2] range 0.0..100000000.0
+      k: 2000.0                               # [N/s^2] range 0.0..100000000.0
       tau: 200.0                              # [1/s] range 0.0..100000.0
       switching: "sat"                        # one of sat|sgn
       phi: 0.02                               # [-] range 1e-06..10.0
@@ -70,7 +70,7 @@
       transfer_time: 0.05                     # [s] range 0.0001..10.0
       observer_bandwidth: 25.0                # [rad/s] range 0.0..100000.0
       observer_restart: 1.0                   # [-] range 1.0..inf
-      composite_gain: 0.00056                 # [s] range 0.0..1.0
+      composite_gain: 0.003                   # [s] range 0.0..1.0
       composite_effort_max: 0.72              # [V] range 0.0..inf
     adrc:
       wc: 534.0                               # [rad/s] range 0.1..100000.0

@@ -52,7 +52,7 @@ smc_sat:  # SMC with sat(s/(phi S)), S = c1 * force_scale
   transfer_time: 0.05
 afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), disturbance observer 25 rad/s, gated composite adaptation: the AFSMCConfig defaults
   c1: 80.0
-  k: 2700.0
+  k: 2000.0
   tau: 200.0
   switching: sat
   phi: 0.02
@@ -77,7 +77,7 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), disturbance o
   transfer_time: 0.05
   observer_bandwidth: 25.0
   observer_restart: 1.0
-  composite_gain: 0.00056
+  composite_gain: 0.003
   composite_effort_max: 0.72
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults
   wc: 534.0

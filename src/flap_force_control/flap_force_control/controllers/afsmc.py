@@ -142,14 +142,15 @@ class AFSMCConfig(SlidingModeConfig):
     """Gains, rule base and robustness options of the AFSMC (defaults: pneumatic force loop).
 
     The sliding surface and reaching-law fields ``c1, k, tau, switching, phi, sat_scale,
-    force_scale`` are those of :class:`~.smc.SlidingModeConfig` (here ``k = 2.7e3``,
+    force_scale`` are those of :class:`~.smc.SlidingModeConfig` (here ``k = 2.0e3``,
     ``switching = "sat"``). The default (2026-12-22) runs the disturbance observer at 25 rad/s
-    with the gated composite adaptation (5.6e-4 s, 0.72 V); ``observer_bandwidth = 0`` with
-    ``k = 3.9e3`` is the paper's law as tuned here (docs/controllers.md, "The default of
-    2026-12-22").
+    with the gated composite adaptation (3.0e-3 s, 0.72 V; 5.6e-4 s with ``k = 2.7e3`` until
+    the fourth session of that day); ``observer_bandwidth = 0`` with ``k = 3.9e3`` is the paper's
+    law as tuned here (docs/controllers.md, "The default of 2026-12-22" and "The composite gain
+    of 2026-12-22").
     """
 
-    k: float = 2.7e3  # switching gain k [N/s^2] (3.9e3 without the observer: docs/controllers.md)
+    k: float = 2.0e3  # switching gain k [N/s^2] (3.9e3 without the observer: docs/controllers.md)
     switching: str = 'sat'  # "sat" or "sgn"
     r1: float = 1.8e4  # adaptation gain of theta_f [1/s^2]
     r2: float = 4.3e4  # adaptation gain of theta_g [1/(s^2 V^2)]
@@ -187,7 +188,7 @@ class AFSMCConfig(SlidingModeConfig):
     observer_restart: float = 1.0
     # composite adaptation: the adaptive laws driven by s + composite_gain * z3 (the observer's
     # estimate of the model's prediction error) instead of s; acts only with the observer; 0: off
-    composite_gain: float = 5.6e-4  # [s]
+    composite_gain: float = 3.0e-3  # [s]
     # no composite term while the applied effort exceeds this (near the force ceiling the valve
     # is open wide and the force does not follow u: z3 holds that, not a model error) [V]
     composite_effort_max: float = 0.72  # [V]

@@ -126,8 +126,9 @@ GAINS = {
     'smc_sat': SMCConfig(switching='sat'),
     # the AFSMCConfig defaults (r1, r2, dead_zone) are the cached result of tune_afsmc() (the
     # same Nelder-Mead and cost as pid_tuned, from r1 3e4, r2 1e4, k 5e3, dead zone 20, rounded;
-    # it chose k 3.9e3); the observer (25 rad/s), the gated composite law and k 2.7e3 were
-    # chosen on the grids stated in docs/controllers.md ("The default of 2026-12-22")
+    # it chose k 3.9e3); the observer (25 rad/s), the gated composite law (3.0e-3 s) and k 2.0e3
+    # were chosen on the grids stated in docs/controllers.md ("The default of 2026-12-22", "The
+    # composite gain of 2026-12-22")
     'afsmc': AFSMCConfig(),
     # the ADRCConfig defaults (wc, wo, b0_scale) are the cached result of tune_adrc() (the same
     # Nelder-Mead, budget and cost as pid_tuned, from Gao's rule wo = 5 wc at wc 40 rad/s, rounded)
