@@ -240,7 +240,8 @@ def test_scalar_paths_equal_batch_path_at_random_states(backend, seed, composite
     cfg = AFSMCConfig(observer_bandwidth=float(rng.uniform(20.0, 400.0)),
                       r1=float(rng.uniform(1e3, 5e4)), r2=float(rng.uniform(1e3, 5e4)),
                       composite_gain=composite,
-                      composite_effort_max=float(rng.uniform(0.2, 2.0)) if composite else math.inf)
+                      composite_effort_max=float(rng.uniform(0.2, 2.0)) if composite else math.inf,
+                      adapt_effort_max=float(rng.uniform(0.5, 8.0)) if seed else math.inf)
     batch = make_controller('afsmc', cfg, NOMINAL, batch=n)
     singles = [AFSMCController(cfg, NOMINAL, backend=backend) for _ in range(n)]
     limited = []
@@ -346,6 +347,41 @@ def test_composite_term_left_out_above_the_effort_limit():
     assert abs(end['gated'][0] - end['plain'][0]) < 0.01 * abs(d), end
 
 
+# --------------------------------------------------------------------------- effort gate
+#: A weak nominal valve (g 2e4 N/(s^2 V)): a 3 N error asks for an effort of about 2.5 V.
+WEAK = NominalModel(a1=0.0, a2=0.0, d=0.0, g_intake=2.0e4, g_exhaust=1.0e4)
+
+
+@pytest.mark.parametrize('wo', [0.0, 25.0])
+@pytest.mark.parametrize('backend', ['numba', 'numpy'])
+def test_no_adaptation_while_the_effort_exceeds_the_gate(wo, backend):
+    """``adapt_effort_max``: the rule base does not move while ``|u_applied|`` exceeds it.
+
+    3 N below the reference (``|s|`` 240 N/s, inside the adaptation region) the law asks
+    about 2.5 V: with the gate at 1 V (the default) theta stays at theta_0 (no leak, no dead
+    zone); with 5 V or inf it moves. 0.1 N below (about 0.08 V) it adapts under every gate.
+    """
+    if backend == 'numba':
+        pytest.importorskip('numba')
+    moved = {}
+    for gate in (1.0, 5.0, math.inf):
+        for name, x in (('far', 37.0), ('near', 39.9)):
+            cfg = AFSMCConfig(observer_bandwidth=wo, sigma=0.0, dead_zone=0.0,
+                              adapt_effort_max=gate)
+            ctrl = AFSMCController(cfg, WEAK, deadband=FREE, backend=backend)
+            theta0 = ctrl._theta.copy()
+            out = ctrl.update(x, 0.0, 40.0, 0.0, 0.0, 1e-3)
+            if name == 'far':
+                assert out.effort > 2.0, out
+            else:
+                assert 0.0 < out.effort < 0.2, out
+            moved[gate, name] = float(np.max(np.abs(ctrl._theta - theta0)))
+    assert moved[1.0, 'far'] == 0.0, moved
+    assert moved[5.0, 'far'] > 0.0 and moved[math.inf, 'far'] > 0.0, moved
+    assert all(moved[g, 'near'] > 0.0 for g in (1.0, 5.0, math.inf)), moved
+    assert AFSMCConfig().adapt_effort_max == 1.0
+
+
 # --------------------------------------------------------------------------- configuration
 @pytest.mark.parametrize('value, words', [
     (-1.0, 'observer_bandwidth must be >= 0'), (math.nan, 'observer_bandwidth must be finite'),
@@ -368,6 +404,10 @@ def test_validate_refuses_bad_bandwidths_with_a_reason(value, words):
     ({'composite_effort_max': -1.0}, 'composite_effort_max must be > 0'),
     ({'composite_effort_max': math.nan}, 'composite_effort_max must be > 0'),
     ({'composite_effort_max': 'high'}, 'composite_effort_max must be > 0'),
+    ({'adapt_effort_max': 0.0}, 'adapt_effort_max must be > 0'),
+    ({'adapt_effort_max': -1.0}, 'adapt_effort_max must be > 0'),
+    ({'adapt_effort_max': math.nan}, 'adapt_effort_max must be > 0'),
+    ({'adapt_effort_max': True}, 'adapt_effort_max must be > 0'),
 ])
 def test_validate_refuses_bad_composite_gains_with_a_reason(kw, words):
     with pytest.raises(ValueError, match=words):

@@ -293,6 +293,7 @@ def test_projection_holds_g_hat_at_floor():
         k=0.0,
         tau=20.0,
         freeze_when_limited=False,
+        adapt_effort_max=math.inf,   # the efforts here exceed the 1 V gate
         adapt_limit=math.inf,
         dead_zone=0.0,
     )
@@ -359,6 +360,7 @@ def _track_pendulum(law, t_end=15.0, dt=1e-3):
         observer_bandwidth=0.0,  # the paper's example with the paper's law
         separate_g=False,
         freeze_when_limited=False,
+        adapt_effort_max=math.inf,  # the gate is in valve volts; here the input is a torque
         centres_1=c6,
         widths_1=[math.pi / 24],
         centres_2=c6,

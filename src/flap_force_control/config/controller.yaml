@@ -71,6 +71,7 @@
       observer_bandwidth: 25.0                # [rad/s] range 0.0..100000.0
       observer_restart: 1.0                   # [-] range 1.0..inf
       composite_gain: 0.003                   # [s] range 0.0..1.0
+      adapt_effort_max: 1.0                   # [V] range 0.0..inf
       composite_effort_max: 0.72              # [V] range 0.0..inf
     adrc:
       wc: 534.0                               # [rad/s] range 0.1..100000.0

@@ -162,6 +162,10 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.composite_gain', 'AFSMC composite adaptation: the adaptive laws driven by '
           "s + composite_gain * z3 (the observer's prediction-error estimate) instead of s; "
           'acts only while observer_bandwidth > 0; 0: off.', 's', 0.0, 1.0),
+        S('afsmc.adapt_effort_max', 'AFSMC: no adaptation while the applied effort exceeds '
+          'this in magnitude (the valve open wide: near the force ceiling the force says more '
+          'about the supply than about the rule base; inf: never).', 'V', 0.0, inf,
+          allow_inf=True),
         S('afsmc.composite_effort_max', 'AFSMC composite adaptation: no composite term while '
           'the applied effort exceeds this (near the force ceiling; inf: never).', 'V', 0.0, inf,
           allow_inf=True),

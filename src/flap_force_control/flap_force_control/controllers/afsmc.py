@@ -40,6 +40,10 @@ Robustness modifications (all optional, documented per field of :class:`AFSMCCon
   (the dead zone does not cover the noise's ``|s|``) until the loop oscillates;
 * ``freeze_when_limited``: no adaptation while the valve command is clipped (the plant
   does not see ``u`` then);
+* effort gate ``adapt_effort_max`` (1 V by default; inf: off): no adaptation while the applied
+  effort's magnitude exceeds it. With the valve open that wide a force short of the reference
+  is the supply's force ceiling, not a model error; learnt, it lowers ``f_hat`` and ``g_hat``
+  and the law then pushes too hard down the next falling flank;
 * ``separate_g``: two ``g`` rule bases, one used when the effort opens the supply port
   (``R - f_hat >= 0``) and one for the exhaust port; the pneumatic valve's gains differ
   by up to about 2.4x.
@@ -192,6 +196,11 @@ class AFSMCConfig(SlidingModeConfig):
     # no composite term while the applied effort exceeds this (near the force ceiling the valve
     # is open wide and the force does not follow u: z3 holds that, not a model error) [V]
     composite_effort_max: float = 0.72  # [V]
+    # no adaptation while the applied effort's magnitude exceeds this: the valve open wide, where
+    # a force short of the reference says more about the supply (the force ceiling) than about
+    # the rule base, which would otherwise learn the ceiling and carry it down the next flank
+    # (docs/controllers.md, "The adaptation's effort gate") [V]; inf: never
+    adapt_effort_max: float = 1.0
 
     def validate(self) -> str | None:
         r = first_reason(
@@ -219,6 +228,11 @@ class AFSMCConfig(SlidingModeConfig):
             return ('observer_restart must be >= 1 (a factor on adapt_limit: the observer '
                     'restarts only where its estimate is not used; may be inf), got '
                     f'{self.observer_restart!r}')
+        if not (isinstance(self.adapt_effort_max, (int, float))
+                and not isinstance(self.adapt_effort_max, bool)
+                and self.adapt_effort_max > 0):
+            return ('adapt_effort_max must be > 0 (may be inf), got '
+                    f'{self.adapt_effort_max!r}')
         if not (isinstance(self.composite_effort_max, (int, float))
                 and not isinstance(self.composite_effort_max, bool)
                 and self.composite_effort_max > 0):
@@ -440,6 +454,8 @@ class AFSMCController(SlidingModeController):
         gate = (a > c.dead_zone) & (a <= c.adapt_limit)
         if c.freeze_when_limited:
             gate = gate & (u >= self._u_lo) & (u <= self._u_hi)
+        if c.adapt_effort_max < math.inf:
+            gate = gate & (ops.abs(u_applied) <= c.adapt_effort_max)
         if self._kc > 0.0 and self._wo > 0.0:  # composite: the observer's error drives it too
             kc = ops.where(u_applied <= c.composite_effort_max, self._kc, 0.0)
             s = s + kc * self.z3
