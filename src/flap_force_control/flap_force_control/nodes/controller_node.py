@@ -70,6 +70,8 @@ from flap_force_msgs.msg import ControllerState, ForceSetpoint, ValveCommand
 
 #: Commands the latency percentiles on /diagnostics are taken over [-].
 LATENCY_WINDOW = 2000
+#: How long ``close()`` waits after the last safe command before the node is destroyed [s].
+CLOSE_LINGER = 0.05
 
 
 class ControllerNode(Node):
@@ -348,8 +350,11 @@ class ControllerNode(Node):
         On SIGINT/SIGTERM (see ``flap_force_common.ros.run``): command it once (``safe_voltage``,
         ``safe_state`` true, fault ``controller_stopped``), so the valve exhausts now rather than
         when the plant's or DAQ bridge's command watchdog expires, and say so on ``/diagnostics``.
-        Sent three times: the command stream is best effort. Nothing to send once rclpy was shut
-        down from outside.
+        Sent three times, 5 ms apart: the command stream is best effort. Then the node lingers
+        :data:`CLOSE_LINGER` s before it is destroyed: with Fast DDS's shared-memory delivery a
+        reader takes a sample from the writer's segment, and one destroyed at once can take the
+        last commands with it (ci43: a watcher's last command was an engaged one after SIGTERM,
+        the three safe ones lost). Nothing to send once rclpy was shut down from outside.
         """
         self.timer.cancel()
         self._sample_driven = False   # no step from a sample that is still queued
@@ -361,7 +366,9 @@ class ControllerNode(Node):
         cmd.voltage = float(self.loop.safe_voltage)
         cmd.safe_state = True
         cmd.fault = 'controller_stopped'
-        for _ in range(3):
+        for i in range(3):
+            if i:
+                time.sleep(0.005)
             self.cmd_pub.publish(cmd)
         self.last_command = cmd.voltage
         self.diag_pub.publish(rc.diagnostic_array(self, [
@@ -369,6 +376,7 @@ class ControllerNode(Node):
                       hardware_id=self.get_namespace(),
                       values={'mode': 'stopped', 'command_V': cmd.voltage,
                               'fault_count': self.supervisor.fault_count})]))
+        time.sleep(CLOSE_LINGER)
 
     def _pick_clock(self) -> None:
         """Read the node's clock the cheap way: ``time.time_ns`` while it is the system clock.
