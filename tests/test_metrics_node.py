@@ -1,6 +1,7 @@
 """metrics node: the same figures as the ROS-free core, thresholds on /diagnostics, refusals."""
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -107,6 +108,40 @@ def _stamp(m, t):
     return m
 
 
+@contextlib.contextmanager
+def _force_source(ros_context, peer_name):
+    """Run a metrics node with source = force and a peer publishing to it, on one executor.
+
+    Yields ``(node, ex, publishers)``, ``publishers`` the peer's ``force_setpoint``, ``force``
+    and ``valve_command`` publishers (the contract's QoS); all destroyed afterwards.
+    """
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from flap_force_common import ros as rc
+    from flap_force_control.nodes.metrics_node import MetricsNode
+    from flap_force_msgs.msg import ForceSetpoint, ValveCommand
+
+    node = MetricsNode(context=ros_context, parameter_overrides=[
+        Parameter('source', value='force'), Parameter('window', value=10.0),
+        Parameter('publish_period', value=0.05)])
+    peer = Node(peer_name, context=ros_context)
+    pubs = (peer.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS),
+            peer.create_publisher(WrenchStamped, 'force', rc.SENSOR_QOS),
+            peer.create_publisher(ValveCommand, 'valve_command', rc.SENSOR_QOS))
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(peer)
+    try:
+        yield node, ex, pubs
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+
+
 @pytest.mark.parametrize('setpoints', ['first', 'late'])
 def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_context, setpoints):
     """With source = force, chattering comes from the valve commands on their own stamps.
@@ -119,26 +154,11 @@ def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_con
     repaired late, an executor that serves the force burst first): the figures are the same.
     """
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
 
-    from flap_force_common import ros as rc
     from flap_force_control.metrics import combine_metrics, tracking_metrics
-    from flap_force_control.nodes.metrics_node import MetricsNode
     from flap_force_msgs.msg import ForceSetpoint, ValveCommand
 
-    node = MetricsNode(context=ros_context, parameter_overrides=[
-        Parameter('source', value='force'), Parameter('window', value=10.0),
-        Parameter('publish_period', value=0.05)])
-    peer = Node('metrics_force_peer', context=ros_context)
-    sp_pub = peer.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
-    f_pub = peer.create_publisher(WrenchStamped, 'force', rc.SENSOR_QOS)
-    c_pub = peer.create_publisher(ValveCommand, 'valve_command', rc.SENSOR_QOS)
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(node)
-    ex.add_node(peer)
-    try:
+    with _force_source(ros_context, 'metrics_force_peer') as (node, ex, (sp_pub, f_pub, c_pub)):
         assert ros_helpers.spin_until(ex, lambda: f_pub.get_subscription_count() > 0
                                       and c_pub.get_subscription_count() > 0
                                       and sp_pub.get_subscription_count() > 0, 5)
@@ -191,10 +211,6 @@ def test_force_source_takes_chattering_from_commands_on_their_own_stamps(ros_con
         # the latest command at each force stamp
         held = u[np.searchsorted(tc, tf, side='right') - 1]
         assert res.chattering_tv > 1.5 * tracking_metrics(tf, r, y, held).chattering_tv
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        peer.destroy_node()
 
 
 def test_threshold_warns_and_safe_state_is_counted(setup):
@@ -291,26 +307,13 @@ def test_force_source_holds_setpoints_with_their_derivatives(ros_context):
     :func:`~flap_force_control.metrics.align_by_time`. A negative hold is refused.
     """
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from flap_force_common import ros as rc
     from flap_force_control.metrics import align_by_time, tracking_metrics
-    from flap_force_control.nodes.metrics_node import MetricsNode
     from flap_force_control.supervisor import LoopConfig
     from flap_force_msgs.msg import ForceSetpoint
 
-    node = MetricsNode(context=ros_context, parameter_overrides=[
-        Parameter('source', value='force'), Parameter('window', value=10.0),
-        Parameter('publish_period', value=0.05)])
-    peer = Node('metrics_hold_peer', context=ros_context)
-    sp_pub = peer.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
-    f_pub = peer.create_publisher(WrenchStamped, 'force', rc.SENSOR_QOS)
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(node)
-    ex.add_node(peer)
-    try:
+    with _force_source(ros_context, 'metrics_hold_peer') as (node, ex, (sp_pub, f_pub, _)):
         assert node.get_parameter('setpoint_hold_max').value == LoopConfig().setpoint_hold_max
         d = node.describe_parameters(['setpoint_hold_max'])[0]
         assert 'rate and acceleration' in d.description and d.floating_point_range[0].to_value \
@@ -348,10 +351,6 @@ def test_force_source_holds_setpoints_with_their_derivatives(ros_context):
                                        err_msg=name)
         np.testing.assert_allclose(res.max_abs_error, 2.0, rtol=1e-5)
         np.testing.assert_allclose(res.mean_abs_error, 1.0, rtol=1e-5)
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        peer.destroy_node()
 
 
 def test_force_source_leaves_out_samples_of_a_refused_setpoint(ros_context):

@@ -916,7 +916,8 @@ def align_by_time(t_a, a, t_b, b):
     return t_b[keep], a[j[keep]], b[keep]
 
 
-def _derivative(name: str, x, n: int, non_finite: str) -> np.ndarray:
+def _per_setpoint(name: str, x, n: int, non_finite: str) -> np.ndarray:
+    """One value per setpoint as a float array; with ``'raise'`` non-finite values refused."""
     arr = np.asarray(x, dtype=float)
     if arr.ndim == 0:
         arr = arr.reshape(1)
@@ -1005,16 +1006,9 @@ def hold_setpoint(t_setpoint, force, rate, accel, t_b, b, *, hold_max=SETPOINT_H
     if not math.isfinite(hm) or hm < 0.0:
         raise ValueError(f'hold_max must be finite and >= 0 [s], got {hold_max!r}')
     t_a = _check_time(t_setpoint, 't_setpoint')
-    f = np.asarray(force, dtype=float)
-    if f.ndim == 0:
-        f = f.reshape(1)
-    if f.ndim != 1:
-        raise ValueError(f'force must be one-dimensional, got shape {f.shape}')
-    if f.shape[0] != t_a.size:
-        raise ValueError(f'force has {f.shape[0]} samples but t_setpoint has {t_a.size}: '
-                         'lengths must match')
-    df = _derivative('rate', rate, t_a.size, non_finite)
-    ddf = _derivative('accel', accel, t_a.size, non_finite)
+    f = _per_setpoint('force', force, t_a.size, 'refuse')   # a NaN force passes through
+    df = _per_setpoint('rate', rate, t_a.size, non_finite)
+    ddf = _per_setpoint('accel', accel, t_a.size, non_finite)
     bad = ~(np.isfinite(df) & np.isfinite(ddf))
     if bad.any():   # non_finite == 'refuse'
         f, df, ddf = f.copy(), df.copy(), ddf.copy()

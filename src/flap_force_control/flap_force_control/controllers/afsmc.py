@@ -228,16 +228,10 @@ class AFSMCConfig(SlidingModeConfig):
             return ('observer_restart must be >= 1 (a factor on adapt_limit: the observer '
                     'restarts only where its estimate is not used; may be inf), got '
                     f'{self.observer_restart!r}')
-        if not (isinstance(self.adapt_effort_max, (int, float))
-                and not isinstance(self.adapt_effort_max, bool)
-                and self.adapt_effort_max > 0):
-            return ('adapt_effort_max must be > 0 (may be inf), got '
-                    f'{self.adapt_effort_max!r}')
-        if not (isinstance(self.composite_effort_max, (int, float))
-                and not isinstance(self.composite_effort_max, bool)
-                and self.composite_effort_max > 0):
-            return ('composite_effort_max must be > 0 (may be inf), got '
-                    f'{self.composite_effort_max!r}')
+        for name in ('adapt_effort_max', 'composite_effort_max'):   # effort limits [V]
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
+                return f'{name} must be > 0 (may be inf), got {v!r}'
         if self.inputs not in ('state', 'error'):
             return f"inputs must be 'state' or 'error', got {self.inputs!r}"
         if self.law not in ('corrected', 'printed'):

@@ -351,10 +351,11 @@ class ControllerNode(Node):
         ``safe_state`` true, fault ``controller_stopped``), so the valve exhausts now rather than
         when the plant's or DAQ bridge's command watchdog expires, and say so on ``/diagnostics``.
         Sent three times, 5 ms apart: the command stream is best effort. Then the node lingers
-        :data:`CLOSE_LINGER` s before it is destroyed: with Fast DDS's shared-memory delivery a
-        reader takes a sample from the writer's segment, and one destroyed at once can take the
-        last commands with it (ci43: a watcher's last command was an engaged one after SIGTERM,
-        the three safe ones lost). Nothing to send once rclpy was shut down from outside.
+        :data:`CLOSE_LINGER` s before it is destroyed, so that readers can take the last
+        commands (ci43: a watcher's last command after SIGTERM was an engaged one, the three safe
+        ones sent back-to-back all lost; the likely cause, not verified: with Fast DDS's
+        shared-memory delivery a reader takes samples from the writer's segment, which goes with
+        the node). Nothing to send once rclpy was shut down from outside.
         """
         self.timer.cancel()
         self._sample_driven = False   # no step from a sample that is still queued
