@@ -14,6 +14,7 @@ from flap_force_control.setpoint import (
     shape_preview,
 )
 from flap_force_control.setpoint_runner import SPECS, SetpointRunner, build
+from flap_force_control.supervisor import LoopConfig
 
 DT = 1e-3
 #: rise 500 N/s, fall 300 N/s, 2e4 N/s^2: averaging window T = 800/2e4 = 40 ms
@@ -137,6 +138,19 @@ def test_process_error_core():
     assert r2.max == pytest.approx(2.0) and r2.mean_abs == pytest.approx(1.0)
     with pytest.raises(ValueError, match='lengths must match'):
         process_error([1.0, 2.0], [1.0])
+
+
+def test_harness_path_run_carries_a_setpoint_no_longer_than_the_controller_node():
+    # 40 Hz messages (25 ms apart): the controller node carries each with its rate and
+    # acceleration for LoopConfig.setpoint_hold_max (20 ms) and holds it from then on
+    res = simulate_path('pid', feed_override=4.0, start_delay=0.2, setpoint_rate=40.0)
+    hold = round(LoopConfig().setpoint_hold_max * 1e3)
+    sp = res.setpoint[: (res.setpoint.size // 25) * 25].reshape(-1, 25)  # one row per message
+    assert hold == 20
+    np.testing.assert_allclose(sp[:, hold + 1:], np.repeat(sp[:, hold:hold + 1], 4, axis=1),
+                               rtol=0, atol=1e-9)
+    moving = sp[:, hold] != sp[:, hold - 1]
+    assert moving.sum() > 10  # carried with its rate up to the hold's end
 
 
 def test_harness_path_run_reports_tracking_and_process_error_apart():

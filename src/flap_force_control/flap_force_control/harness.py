@@ -451,8 +451,9 @@ def simulate_path(
     built by :func:`~flap_force_control.setpoint_runner.build` from the node's parameter
     defaults, path mode, the sample blade section unless ``setpoint_values`` names another)
     publishes at ``setpoint_rate``; between messages the controller carries the latest
-    setpoint forward with its rate and acceleration
-    (:func:`~flap_force_control.supervisor.held_setpoint`), as the controller node does. Each
+    setpoint forward with its rate and acceleration for at most
+    ``LoopConfig.setpoint_hold_max`` (:func:`~flap_force_control.supervisor.held_setpoint`), as
+    the controller node does. Each
     message's curvature radius is applied to the plant's contact
     (``PneumaticPlant.set_curvature_radius``), as ``plant_sim`` does with
     ``follow_setpoint_curvature``; with ``contact_patch`` ``'hertz'`` the radius is instead the
@@ -543,14 +544,15 @@ def simulate_path(
         raise ValueError(f'supervisor must be a bool, SupervisorConfig or mapping, got '
                          f'{supervisor!r}')
     sup = Supervisor(sup_cfg, period=float(dt)) if supervisor is not False else None
-    safe_voltage = LoopConfig().safe_voltage
+    loop = LoopConfig()
+    safe_voltage = loop.safe_voltage
     was_engaged = False
     runner.restart(0.0)
     first, _ = runner.step(0.0)
     plant.reset(force=float(first.force))
     ctrl.reset()
     period = 1.0 / float(setpoint_rate)
-    hold_max = 5.0 * period
+    hold_max = loop.setpoint_hold_max  # as the controller node carries a setpoint
     t_next, t_msg, msg = 0.0, 0.0, (float(first.force), 0.0, 0.0)
     radius = math.inf
     out = {k: [] for k in ('t', 'r', 'y', 'f', 'u', 'lim', 's', 'on')}
