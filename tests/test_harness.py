@@ -171,6 +171,11 @@ def test_quick_cli_writes_json(tmp_path, capsys):
             m = doc['experiments'][exp][row]
             for key in rp.METRIC_KEYS:
                 assert isinstance(m[key], float) and math.isfinite(m[key]), (exp, row, key)
+    step = doc['experiments']['step']
+    btv = step['bound_tv']  # the bound held to AFSMC's variation on its reach
+    assert btv['tv'] <= btv['tv_budget'] + 0.06
+    assert btv['mean_abs_error'] <= btv['start_cost']['afsmc']
+    assert 0.99 < step['limit']['ratio']['afsmc'] and btv['ratio'] > 0.99
     rob = doc['robustness']
     assert rob['plants'] == 4
     for row in rp.ROWS:

@@ -74,13 +74,69 @@ def test_bound_rescores_its_own_commands():
     assert full['mean_abs_error'] < 0.8 * full['start_cost']['full']
 
 
+def _variation(u, hold):
+    return float(np.sum(np.abs(np.diff(np.append(u, hold)))))
+
+
+def test_budgeted_bound_keeps_to_its_variation_and_costs_against_the_free_one(quick_runs):
+    afsmc = quick_runs['afsmc'].command[:, 0]
+    reach = rp.afsmc_reach_budget(afsmc, QUICK_STEP)
+    assert reach['hold_command'] == pytest.approx(np.median(afsmc[250:]))
+    assert reach['tv_budget'] == pytest.approx(_variation(afsmc[:60], reach['hold_command']))
+    starts = {'afsmc': afsmc}
+    free = rp.step_bound(starts, QUICK_STEP, maxiter=25, hold_command=reach['hold_command'])
+    held = rp.step_bound(starts, QUICK_STEP, maxiter=25, **reach)
+    # half the budget: AFSMC's commands lie outside it, a held command within it
+    with pytest.raises(ValueError, match='no start ended within the variation budget'):
+        rp.step_bound(starts, QUICK_STEP, maxiter=0, tv_budget=0.5 * reach['tv_budget'],
+                      hold_command=reach['hold_command'])
+    tight = rp.step_bound({**starts, 'hold': np.full(60, reach['hold_command'])}, QUICK_STEP,
+                          maxiter=25, tv_budget=0.5 * reach['tv_budget'],
+                          hold_command=reach['hold_command'])
+    assert free['tv_budget'] is None and held['tv_budget'] == pytest.approx(reach['tv_budget'])
+    for b in (free, held, tight):  # the reported variation is the sequence's own, into the hold
+        assert b['tv'] == pytest.approx(_variation(b['commands'], reach['hold_command']))
+    # within its budget (the smoothing allows 1 mV per step) and better than AFSMC's own replay
+    assert held['tv'] <= reach['tv_budget'] + 0.06
+    assert tight['tv'] <= 0.5 * reach['tv_budget'] + 0.06
+    assert held['mean_abs_error'] < held['start_cost']['afsmc']
+    # the free search spends far more variation; a tighter budget can only cost mean |e|
+    assert free['tv'] > 2.0 * reach['tv_budget']
+    assert free['mean_abs_error'] <= held['mean_abs_error'] <= tight['mean_abs_error']
+
+
+@pytest.mark.parametrize('budget', [0.0, 1.0])
+def test_budgeted_bound_from_a_held_command_spends_at_most_its_budget(budget):
+    hold = 5.8
+    b = rp.step_bound({'hold': np.full(60, hold)}, QUICK_STEP, maxiter=25, tv_budget=budget,
+                      hold_command=hold)
+    u = np.asarray(b['commands'])
+    assert b['tv'] <= budget + 0.06  # 1 mV of smoothing per step at most
+    assert np.ptp(u) <= budget / 2.0 + 0.06  # a way out of the hold and back, at most
+    if budget > 0.0:  # a volt of variation buys a faster rise than holding still
+        assert b['mean_abs_error'] < b['start_cost']['hold']
+
+
 @pytest.mark.parametrize('kwargs, match', [
     ({'starts': {}}, 'at least one start'),
     ({'starts': {'short': np.full(10, 10.0)}}, "start 'short' must hold at least 60"),
     ({'starts': {'a': np.full(100, 10.0)}, 'experiment': SINE}, 'step experiment'),
     ({'starts': {'a': np.full(100, 10.0)}, 'horizon': 0.0}, 'horizon must span'),
+    ({'starts': {'a': np.full(100, 10.0)}, 'tv_budget': 5.0}, 'needs the hold_command'),
+    ({'starts': {'a': np.full(100, 10.0)}, 'tv_budget': -1.0}, 'tv_budget must be >= 0'),
+    ({'starts': {'a': np.full(100, 10.0)}, 'tv_budget': math.nan}, 'tv_budget must be >= 0'),
+    ({'starts': {'a': np.full(100, 10.0)}, 'hold_command': math.inf}, 'hold_command must be'),
 ])
 def test_bound_refuses_bad_input(kwargs, match):
     kwargs.setdefault('experiment', QUICK_STEP)
     with pytest.raises(ValueError, match=match):
         rp.step_bound(**kwargs)
+
+
+@pytest.mark.parametrize('commands, match', [
+    (np.full(100, 5.0), 'longer than the horizon'),
+    (np.r_[np.full(400, 5.0), np.nan, np.full(99, 5.0)], 'must be finite'),
+])
+def test_reach_budget_refuses_bad_commands(commands, match):
+    with pytest.raises(ValueError, match=match):
+        rp.afsmc_reach_budget(commands, QUICK_STEP)

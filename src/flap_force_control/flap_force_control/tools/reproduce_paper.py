@@ -8,7 +8,8 @@ nominal plant (``pid_tuned``) and a linear ADRC tuned the same way (``adrc``). T
 gets a ``limit`` row: the smallest mean |e| any controller could reach on the same plant and
 metric (:func:`step_limit`), and every row's ratio to it, and a ``bound`` row: the best 1 kHz
 command sequence found with the plant known exactly (:func:`step_bound`), which, unlike the
-limit, has to stop the force with the valve. Every figure is the mean over
+limit, has to stop the force with the valve, and a ``bound_tv`` row: the same search held to
+the valve activity AFSMC spends on its reach (the chattering goal). Every figure is the mean over
 ``--seeds`` noise seeds; the metrics are those of :mod:`flap_force_control.metrics` (mean |e|
 over the whole run and after a settling window, RMS, max, chattering as total variation per
 second and RMS above 10 Hz).
@@ -74,6 +75,8 @@ __all__ = [
     'run_experiments',
     'step_limit',
     'step_bound',
+    'afsmc_reach_budget',
+    'REFERENCE_ROWS',
     'tune_pid',
     'tune_afsmc',
     'tune_adrc',
@@ -95,6 +98,9 @@ PAPER_CHATTERING = {'pid': 'small', 'smc_sgn': 'large', 'smc_sat': 'moderate', '
 
 #: Rows of the table: the paper's four controllers, the tuned PID and the tuned ADRC.
 ROWS = ('pid', 'smc_sgn', 'smc_sat', 'afsmc', 'pid_tuned', 'adrc')
+#: The step's reference rows (no law): :func:`step_limit`, :func:`step_bound` and the bound
+#: within AFSMC's reach variation.
+REFERENCE_ROWS = ('limit', 'bound', 'bound_tv')
 #: Rows with a figure of their own in ``--plots`` (the paper's Figs 6-13 and the tuned PID).
 PLOT_ROWS = ('pid', 'smc_sgn', 'smc_sat', 'afsmc', 'pid_tuned')
 #: Metrics reported per row (keys of the JSON output).
@@ -184,7 +190,9 @@ def run_experiments(
         step also gets ``"limit"``: :func:`step_limit` over the same seeds, with
         ``"ratio": {row: mean_abs_error / limit}``. With ``bound`` (and ``limit``), the step also
         gets ``"bound"``: :func:`step_bound` started from every row's seed-0 commands, with
-        ``"ratio"`` to the limit (``quick``: 20 iterations per start instead of 200).
+        ``"ratio"`` to the limit (``quick``: 20 iterations per start instead of 200), and, with
+        an ``afsmc`` row, ``"bound_tv"``: the same search held to the variation AFSMC's seed-0
+        commands spend on the horizon (:func:`afsmc_reach_budget`).
     """
     gains = {**GAINS, **(gains or {})}
     params = params or PlantParams()
@@ -232,12 +240,53 @@ def run_experiments(
                 if progress:
                     progress(f"{ename} bound: mean|e| {b['mean_abs_error']:.3f} N "
                              f"({b['ratio']:.3f} x limit, from {b['start']}'s commands)")
+                if 'afsmc' in first:
+                    # the same search held to AFSMC's own chattering on its reach: the variation
+                    # of its seed-0 commands over the horizon, into the command that holds 60 N
+                    b = step_bound(first, exp, params=params, maxiter=20 if quick else 200,
+                                   **afsmc_reach_budget(first['afsmc'], exp))
+                    b['ratio'] = b['mean_abs_error'] / lim['mean_abs_error']
+                    out['experiments'][ename]['bound_tv'] = b
+                    if progress:
+                        progress(f"{ename} bound within AFSMC's reach variation "
+                                 f"({b['tv_budget']:.2f} V): mean|e| {b['mean_abs_error']:.3f} N "
+                                 f"({b['ratio']:.3f} x limit)")
     if not keep_runs:
         del out['runs']
     return out
 
 
 # --------------------------------------------------------------------------- physical limit
+def afsmc_reach_budget(commands, experiment: Experiment = STEP, horizon: float = 0.06,
+                       dt: float = 1e-3) -> dict:
+    """Return the variation a law spent on its reach, as :func:`step_bound`'s budget.
+
+    Parameters
+    ----------
+    commands : array_like
+        One closed loop's valve commands of the step [V], one per control period.
+    horizon : float
+        The bound's horizon [s].
+
+    Returns
+    -------
+    dict
+        ``{"tv_budget": sum_{k<N} |u_{k+1} - u_k| [V] with ``u_N`` the hold command,
+        "hold_command": the median command after the experiment's settling time [V]}``,
+        ``N = horizon / dt``: keyword arguments for :func:`step_bound` (the law's own commands
+        are then exactly on the budget).
+    """
+    u = np.asarray(commands, dtype=float).reshape(-1)
+    n = int(round(horizon / dt))
+    settle = int(round(experiment.settle_time / dt))
+    if u.size <= max(n, settle) or not np.all(np.isfinite(u)):
+        raise ValueError(f'commands must be finite and longer than the horizon ({n}) and the '
+                         f'settling time ({settle} periods), got {u.size}')
+    hold = float(np.median(u[settle:]))
+    return {'tv_budget': float(np.sum(np.abs(np.diff(np.append(u[:n], hold))))),
+            'hold_command': hold}
+
+
 def step_limit(experiment: Experiment = STEP, seeds: int = 5, params: PlantParams | None = None,
                dt: float = 1e-3, dt_sim: float = 5e-5) -> dict:
     """Smallest mean |e| any controller could reach on the step: a physical lower bound.
@@ -298,7 +347,8 @@ def step_limit(experiment: Experiment = STEP, seeds: int = 5, params: PlantParam
 
 def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams | None = None,
                horizon: float = 0.06, dt: float = 1e-3, dt_sim: float = 5e-5,
-               maxiter: int = 200) -> dict:
+               maxiter: int = 200, tv_budget: float = math.inf,
+               hold_command: float | None = None) -> dict:
     r"""Best 1 kHz command sequence found for the step with the plant known exactly.
 
     The limit (:func:`step_limit`) stops the force exactly at the setpoint, which no valve
@@ -321,6 +371,15 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
     of plants. A local search: the figure is the best sequence found, an upper estimate of the
     best that exists, not a lower bound.
 
+    With a finite ``tv_budget`` the search is held to the chattering the sequence may spend:
+    its total variation into the hold, ``TV = sum_{k<N} |u_{k+1} - u_k|`` with
+    ``u_N = hold_command``, must stay within the budget (the first command's jump from the
+    exhausted start is not counted, as :func:`~flap_force_control.metrics.tracking_metrics`
+    does not count it). SLSQP (scipy) then replaces L-BFGS-B, on a smoothed variation
+    (``sqrt(d^2 + eps^2) - eps`` per step, ``eps`` 1 mV, so the true variation exceeds the
+    budget by at most ``N eps``); a start whose result breaks the budget by more than that is
+    not taken.
+
     Parameters
     ----------
     starts : dict of str to array_like
@@ -329,14 +388,28 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
     horizon : float
         Span of the searched commands [s]; after it the force counts as held.
     maxiter : int
-        L-BFGS-B iterations per start; 0 scores the starts without a search.
+        Iterations per start; 0 scores the starts without a search.
+    tv_budget : float
+        Largest total variation of the commands into the hold [V]; ``inf`` (default): none.
+    hold_command : float, optional
+        The command that holds the setpoint after the horizon [V] (the end point of the
+        variation); needed with a finite ``tv_budget``. Without it the variation is counted
+        within the sequence only.
 
     Returns
     -------
     dict
         ``{"mean_abs_error" [N], "start" (the name the best came from), "start_cost" (each
         start's own J [N]), "horizon" [s], "commands" [V], "force" (the noise-free force at
-        the samples 0..N [N])}``.
+        the samples 0..N [N]), "tv" (the best sequence's variation as above [V]),
+        "tv_budget" [V] (None without one)}``.
+
+    Raises
+    ------
+    ValueError
+        Not a step from a touching, exhausted start; no starts, or one shorter than the
+        horizon; a horizon outside the run; a budget that is negative or NaN, or finite without
+        a finite ``hold_command``; no start ends within the budget.
     """
     from scipy.optimize import minimize
 
@@ -344,6 +417,13 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
         raise ValueError('step_bound needs a step experiment from a touching, exhausted start')
     if not starts:
         raise ValueError('step_bound needs at least one start sequence')
+    budget = float(tv_budget)
+    if not budget >= 0.0:
+        raise ValueError(f'tv_budget must be >= 0 [V] (inf: none), got {tv_budget!r}')
+    if hold_command is not None and not math.isfinite(float(hold_command)):
+        raise ValueError(f'hold_command must be a finite voltage [V], got {hold_command!r}')
+    if math.isfinite(budget) and hold_command is None:
+        raise ValueError('a finite tv_budget needs the hold_command the variation ends at')
     params = params or PlantParams()
     n = int(round(horizon / dt))
     steps = int(round(experiment.duration / dt))
@@ -376,6 +456,25 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
         step = np.where(u > hi - fd, -fd, fd)
         return J[0], (J[1:] - J[0]) / step
 
+    eps = 1e-3  # [V] smoothing of |d| in the variation constraint
+
+    def variation(u):  # true variation [V]: into the hold if there is one
+        ends = u if hold_command is None else np.append(u, float(hold_command))
+        return float(np.sum(np.abs(np.diff(ends))))
+
+    def smooth_variation(u):  # smoothed variation into the hold and its gradient
+        d = np.diff(np.append(u, float(hold_command)))
+        root = np.sqrt(d * d + eps * eps)
+        w = d / root
+        grad = -w.copy()  # d/du_k of phi(u_{k+1} - u_k) + phi(u_k - u_{k-1})
+        grad[1:] += w[:-1]
+        return float(np.sum(root - eps)), grad
+
+    constraints = []
+    if math.isfinite(budget):
+        constraints = [{'type': 'ineq', 'fun': lambda u: budget - smooth_variation(u)[0],
+                        'jac': lambda u: -smooth_variation(u)[1]}]
+
     best = None
     start_cost = {}
     for name, u0 in starts.items():
@@ -385,15 +484,38 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
         start_cost[name] = float(cost(forces(u0[:, None]))[0])
         u = u0
         if maxiter > 0:
-            res = minimize(fun, u0, jac=True, method='L-BFGS-B', bounds=[(lo, hi)] * n,
-                           options={'maxiter': int(maxiter)})
-            u = np.clip(res.x, lo, hi)
+            if constraints:
+                # SLSQP may stop at its iteration limit outside the budget: keep the last
+                # iterate within it (the start, if none)
+                within = [u0] if variation(u0) <= budget + n * eps else []
+
+                def keep(xk, within=within):
+                    xk = np.clip(xk, lo, hi)
+                    if variation(xk) <= budget + n * eps:
+                        within[:] = [xk]
+
+                res = minimize(fun, u0, jac=True, method='SLSQP', bounds=[(lo, hi)] * n,
+                               constraints=constraints, callback=keep,
+                               options={'maxiter': int(maxiter), 'ftol': 1e-9})
+                keep(res.x)
+                if not within:
+                    continue  # this start's search never came within the budget
+                u = within[0]
+            else:
+                res = minimize(fun, u0, jac=True, method='L-BFGS-B', bounds=[(lo, hi)] * n,
+                               options={'maxiter': int(maxiter)})
+                u = np.clip(res.x, lo, hi)
+        elif variation(u) > budget + n * eps:
+            continue  # a start outside the budget is not a candidate
         F = forces(u[:, None])[:, 0]
         j = float(cost(F[:, None])[0])
         if best is None or j < best[0]:
             best = (j, name, u, F)
+    if best is None:
+        raise ValueError(f'no start ended within the variation budget of {budget:g} V')
     return {'mean_abs_error': best[0], 'start': best[1], 'start_cost': start_cost,
-            'horizon': n * dt, 'commands': best[2].tolist(), 'force': best[3].tolist()}
+            'horizon': n * dt, 'commands': best[2].tolist(), 'force': best[3].tolist(),
+            'tv': variation(best[2]), 'tv_budget': budget if math.isfinite(budget) else None}
 
 
 # --------------------------------------------------------------------------- tuning
@@ -669,13 +791,18 @@ def _table(results: dict) -> str:
         if bnd is not None:
             refs.append(('bound', bnd['mean_abs_error'], bnd['ratio'],
                          f"best {1e3 * bnd['horizon']:.0f} ms of 1 kHz commands found with the "
-                         'plant known exactly, then held'))
+                         f"plant known exactly, then held; their variation {bnd['tv']:.1f} V"))
+        btv = rows.get('bound_tv')
+        if btv is not None:
+            refs.append(('bound_tv', btv['mean_abs_error'], btv['ratio'],
+                         f"the same within AFSMC's own variation on its reach, "
+                         f"{btv['tv_budget']:.2f} V"))
         for name, mae, ratio, what in refs:  # reference rows: only mean|e| and x limit
             lines.append(f"{ename:10s} {name:10s} {'-':>16s} {mae:8.3f} "
                          f"{'-':>8s} {'-':>7s} {'-':>7s} {'-':>9s} {'-':>7s} {'-':>6s} "
                          f'{ratio:7.2f}  - ({what})')
         for row, m in rows.items():
-            if row in ('limit', 'bound'):
+            if row in REFERENCE_ROWS:
                 continue
             ratio = f"{lim['ratio'][row]:7.2f}" if lim is not None and row in lim['ratio'] \
                 else f"{'-':>7s}"
