@@ -94,12 +94,21 @@ def test_group_signals_stop_every_node_cleanly(case, tmp_path, domain_id, watche
         # diagnostics say so; a loaded machine can take a second or more to match one publisher
         # after it logged 'recording', while other topics already arrive)
         assert ros_helpers.spin_until(ex, lambda: recorded[0] >= 150, 20), recorded
+        t0 = time.monotonic()
         for sig, pause in CASES[case]:
             os.killpg(pgid, sig)
             if pause:
                 time.sleep(pause)
+        ended = {}   # when each process was seen gone [s after the first signal], for the report
+
+        def all_ended():
+            for n, p in procs:
+                if n not in ended and p.poll() is not None:
+                    ended[n] = round(time.monotonic() - t0, 2)
+            return len(ended) == len(procs)
+
         # keep listening for the controller's last command while the group stops
-        ros_helpers.spin_until(ex, lambda: all(p.poll() is not None for _, p in procs), 20)
+        ros_helpers.spin_until(ex, all_ended, 20)
         ros_helpers.spin_until(ex, lambda: False, 0.2)
     finally:
         for _, p in procs:
@@ -108,8 +117,8 @@ def test_group_signals_stop_every_node_cleanly(case, tmp_path, domain_id, watche
             p.wait(timeout=10)
     logs = {n: (tmp_path / f'{n}.log').read_text() for n, _ in procs}
     codes = {n: p.returncode for n, p in procs}
-    assert codes == {n: 0 for n, _ in procs}, (codes, {n: t[-1500:] for n, t in logs.items()
-                                                       if codes[n] != 0})
+    assert codes == {n: 0 for n, _ in procs}, (codes, ended, {n: t[-1500:] for n, t in logs.items()
+                                                              if codes[n] != 0})
     for name, text in logs.items():
         for bad in BAD:
             assert bad not in text, (name, bad, text[-2000:])

@@ -5,8 +5,10 @@ Python watchdog thread then ends the process (status 1, a line on stderr). That 
 while another thread holds the GIL inside C (a Fast DDS publish blocked on a dead peer's
 shared-memory lock: RELIABILITY.md "The SIGKILL stall") nor after the stop, while the interpreter
 finalises; for those the first signal arms ``alarm()``, and the kernel ends the process by SIGALRM
-``HARD_STOP_MARGIN`` s after the deadline (status -14). A node process here stops with a ``close()``
-that hangs in each way (with ``stop_timeout`` 1 s), started as a subprocess like the nodes.
+``HARD_STOP_MARGIN`` s after the deadline (status -14), and halfway between the two the stacks of
+every thread are dumped to stderr (faulthandler), so that the log says where the stop hung. A node
+process here stops with a ``close()`` that hangs in each way (with ``stop_timeout`` 1 s), started as
+a subprocess like the nodes.
 """
 from __future__ import annotations
 
@@ -73,4 +75,10 @@ def test_a_hanging_stop_still_ends_the_process(mode, code, lo, hi, tmp_path, dom
     assert lo <= took <= hi, (took, err[-2000:])
     if mode == 'python':
         assert 'stop not finished 1 s after the first signal' in err, err
+    if code == -signal.SIGALRM:  # ended by the alarm: the stacks were dumped 2.5 s before it
+        assert 'Timeout (0:00:03.5' in err and 'most recent call first' in err, err
+        if mode == 'gil':  # the frame the stop hung in is named
+            assert 'in close' in err, err
+    else:
+        assert 'Timeout (' not in err, err
     assert 'Traceback' not in err, err

@@ -11,6 +11,7 @@ configuration base) are :mod:`flap_force_common.params` and :mod:`flap_force_com
 """
 from __future__ import annotations
 
+import faulthandler
 import math
 import os
 import signal
@@ -314,8 +315,11 @@ class _StopRequest:
     once the interpreter finalises after the stop. With ``hard`` (console scripts, whose process
     ends with the stop) the first signal also arms ``alarm(stop_timeout + HARD_STOP_MARGIN)``:
     the kernel then ends a process still alive by SIGALRM's default action (status -14, 142
-    from a shell) with no Python code needed. Never armed in-process (``hard`` false), where it
-    would end the host.
+    from a shell) with no Python code needed. Halfway between the two deadlines
+    :func:`faulthandler.dump_traceback_later` writes every thread's Python stack to stderr
+    (``Timeout (0:00:12.500000)!`` and the frames; its thread is in C and needs no GIL), so a
+    stop that ends by the alarm says where it hung. Neither is armed in-process (``hard``
+    false), where the alarm would end the host and the dump would replace pytest's own.
     """
 
     def __init__(self, prog: str, stop_timeout: float | None, force_after: float | None,
@@ -339,6 +343,11 @@ class _StopRequest:
         if self.first is None:
             self.first = now
             if self.hard:
+                # where a stop hangs is otherwise lost with the process: faulthandler's C thread
+                # dumps every thread's Python stack even while the GIL is held, and during the
+                # atexit handlers of the finalisation; halfway between the watchdog and the alarm
+                faulthandler.dump_traceback_later(self.stop_timeout + HARD_STOP_MARGIN / 2.0,
+                                                  file=sys.__stderr__)
                 signal.alarm(max(1, int(math.ceil(self.stop_timeout + HARD_STOP_MARGIN))))
             self.event.set()
             return
