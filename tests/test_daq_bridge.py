@@ -112,35 +112,48 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
         # machine; one fresh-clone run took longer, so the wait is up to 15 s), then measured.
         assert rh.spin_until(ex, lambda: len(obs.force) > 100 and np.mean(
             [abs(f - 40.0) for _, f in obs.force[-100:]]) < 2.0, 15.0), 'the loop did not settle'
-        def window():
-            """Mean |e| over 2 s, its sample count, and the controller's faults meanwhile."""
+
+        def window(seconds):
+            """Mean |e| over ``seconds``, its sample count, and the faults meanwhile."""
             f0, t0 = _fault_count(obs), time.monotonic()
-            rh.spin_until(ex, lambda: False, 2.0)
+            rh.spin_until(ex, lambda: False, seconds)
             err = [abs(f - 40.0) for t, f in obs.force if t > t0]
-            return float(np.mean(err)), len(err), _fault_count(obs) - f0
+            named = [fault for fault in obs.faults if fault[0] > t0]
+            return float(np.mean(err)), len(err), _fault_count(obs) - f0, named
+
+        def tracked(seconds, label):
+            """Measure a window; a fault inside it is named, and the loop must then track again.
+
+            A fault inside the window is the supervisor doing its job, not the loop's quality:
+            a gap in the force samples trips it, safe state, re-approach. ci42 (io_process true,
+            the first window): 5.9 N, one fault, a longest period of 0.333 s after it where
+            passing runs have 3 ms; ci47 (io_process true, after the restart): 10.3 N, one fault,
+            ``stale_stamp: 78.920 ms old on arrival``. Neither reproduced. So one such event is
+            reported and the loop must then track in a second window without a fault; a ringing
+            loop, which trips nothing, still fails.
+            """
+            mae, n, trips, named = window(seconds)
+            print(f'{label}: mean |e| {mae:.3f} N over {n} samples, {trips} fault(s)')
+            if trips and mae >= 2.0:
+                print(f'  fault(s) in the window: {named}; '
+                      f"{obs.diag['controller: force loop'][2]}")
+                # one gap, one event: the gap's stale_force and then the late samples'
+                # stale_stamp (seen with the bridge SIGSTOPped for 0.2 s: 1.4 ms apart)
+                span = named[-1][0] - named[0][0] if named else 0.0
+                assert trips <= 2 and span < 0.5, (trips, named)
+                assert rh.spin_until(ex, lambda: _mode(obs) == 'track', 30.0), obs.diag
+                assert rh.spin_until(ex, lambda: np.mean(
+                    [abs(f - 40.0) for _, f in obs.force[-100:]]) < 2.0, 15.0), 'no recovery'
+                mae, n, trips, named = window(seconds)
+                print(f'  after it: mean |e| {mae:.3f} N over {n} samples, {trips} fault(s)')
+                assert trips == 0, named
+            return mae, n
 
         before = dict(obs.diag['controller: force loop'][2])
-        mae, n, trips = window()
-        print(f'closed loop through daq_bridge/virtual_io (io_process {io_process}, '
-              f'rt_priority {prio}): mean |e| {mae:.3f} N over {n} samples, {trips} fault(s) '
-              f"(before the window: {before.get('fault_count')} fault(s), longest period "
-              f"{before.get('max_period_s')} s)")
-        if trips and mae >= 2.0:
-            # A fault inside the window is the supervisor doing its job, not the loop's quality
-            # (ci42, io_process true: 5.9 N, and after the window the controller reported one
-            # fault and a longest period of 0.333 s, where passing runs have 0 and 3 ms before
-            # it: a gap in the force samples tripped the watchdog, safe state, re-approach; not
-            # reproduced in seven runs, quiet or beside a busy process). It is named here, and the
-            # loop must then track again, in a second window without a fault.
-            print(f'  fault(s) in the window: {obs.faults[-trips:]}; '
-                  f"{obs.diag['controller: force loop'][2]}")
-            assert trips == 1, obs.faults
-            assert rh.spin_until(ex, lambda: _mode(obs) == 'track', 30.0), obs.diag
-            assert rh.spin_until(ex, lambda: np.mean(
-                [abs(f - 40.0) for _, f in obs.force[-100:]]) < 2.0, 15.0), 'no recovery'
-            mae, n, trips = window()
-            print(f'  after it: mean |e| {mae:.3f} N over {n} samples, {trips} fault(s)')
-            assert trips == 0, obs.faults
+        mae, n = tracked(2.0, f'closed loop through daq_bridge/virtual_io (io_process '
+                              f'{io_process}, rt_priority {prio}; before the window: '
+                              f"{before.get('fault_count')} fault(s), longest period "
+                              f"{before.get('max_period_s')} s)")
         assert n > 200 and mae < 2.0, str(obs.diag.get('controller: force loop'))
         assert obs.level('daq_bridge: link') == 0
         scheduling = obs.diag['controller: force loop'][2]['scheduling']
@@ -194,11 +207,8 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
         assert rh.spin_until(ex, lambda: _mode(obs) == 'track', 30.0), obs.diag
         assert rh.spin_until(ex, lambda: np.mean(
             [abs(f - 40.0) for _, f in obs.force[-100:]]) < 2.0, 15.0), 'no settling after restart'
-        t1 = time.monotonic()
-        rh.spin_until(ex, lambda: False, 1.5)
-        err = [abs(f - 40.0) for t, f in obs.force if t > t1]
-        print(f'after the restart: mean |e| {np.mean(err):.3f} N over {len(err)} samples')
-        assert len(err) > 100 and np.mean(err) < 2.0, str(obs.diag.get('controller: force loop'))
+        mae, n = tracked(1.5, 'after the restart')
+        assert n > 100 and mae < 2.0, str(obs.diag.get('controller: force loop'))
     finally:
         ex.shutdown()
         obs.node.destroy_node()
