@@ -46,9 +46,11 @@ def watcher(ros_context):
     node = Node('signals_watcher', context=ros_context)
     seen = []
     recorded = [0]   # the recorder's own 'received /valve_command' count, from its /diagnostics
+    reporting = set()   # the nodes that have published /diagnostics: they are up and spinning
 
     def on_diag(arr):
         for st in arr.status:
+            reporting.add(st.name.split(':')[0])
             if st.name.endswith(': recorder'):
                 vals = {kv.key: kv.value for kv in st.values}
                 recorded[0] = max(recorded[0], int(vals.get('received /valve_command', 0)))
@@ -59,7 +61,7 @@ def watcher(ros_context):
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)
-    yield ex, seen, recorded
+    yield ex, seen, recorded, reporting
     ex.shutdown()
     node.destroy_node()
 
@@ -82,7 +84,7 @@ def _start_group(tmp_path, domain_id):
 
 @pytest.mark.parametrize('case', list(CASES))
 def test_group_signals_stop_every_node_cleanly(case, tmp_path, domain_id, watcher):
-    ex, seen, recorded = watcher
+    ex, seen, recorded, reporting = watcher
     pgid, procs = _start_group(tmp_path, domain_id)
     try:
         # The loop runs: the controller is past its wait (force and setpoint arrived) and commands.
@@ -94,6 +96,11 @@ def test_group_signals_stop_every_node_cleanly(case, tmp_path, domain_id, watche
         # diagnostics say so; a loaded machine can take a second or more to match one publisher
         # after it logged 'recording', while other topics already arrive)
         assert ros_helpers.spin_until(ex, lambda: recorded[0] >= 150, 20), recorded
+        # every node is up: each has published its diagnostics (so a node that never came up
+        # is named here, not later as a stop that failed)
+        names = {n for n, _ in procs}
+        assert ros_helpers.spin_until(ex, lambda: names <= reporting, 20), \
+            f'never reported on /diagnostics: {sorted(names - reporting)}'
         t0 = time.monotonic()
         for sig, pause in CASES[case]:
             os.killpg(pgid, sig)
