@@ -283,8 +283,13 @@ def afsmc_reach_budget(commands, experiment: Experiment = STEP, horizon: float =
         raise ValueError(f'commands must be finite and longer than the horizon ({n}) and the '
                          f'settling time ({settle} periods), got {u.size}')
     hold = float(np.median(u[settle:]))
-    return {'tv_budget': float(np.sum(np.abs(np.diff(np.append(u[:n], hold))))),
-            'hold_command': hold}
+    return {'tv_budget': _variation(u[:n], hold), 'hold_command': hold}
+
+
+def _variation(u, hold_command=None) -> float:
+    """Total variation of commands ``u`` [V], into ``hold_command`` if one is given."""
+    ends = u if hold_command is None else np.append(u, float(hold_command))
+    return float(np.sum(np.abs(np.diff(ends))))
 
 
 def step_limit(experiment: Experiment = STEP, seeds: int = 5, params: PlantParams | None = None,
@@ -458,9 +463,8 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
 
     eps = 1e-3  # [V] smoothing of |d| in the variation constraint
 
-    def variation(u):  # true variation [V]: into the hold if there is one
-        ends = u if hold_command is None else np.append(u, float(hold_command))
-        return float(np.sum(np.abs(np.diff(ends))))
+    def within_budget(u):
+        return _variation(u, hold_command) <= budget + n * eps
 
     def smooth_variation(u):  # smoothed variation into the hold and its gradient
         d = np.diff(np.append(u, float(hold_command)))
@@ -475,6 +479,13 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
         constraints = [{'type': 'ineq', 'fun': lambda u: budget - smooth_variation(u)[0],
                         'jac': lambda u: -smooth_variation(u)[1]}]
 
+    found = []   # the last SLSQP iterate within the budget (it may stop outside it)
+
+    def keep(xk):
+        xk = np.clip(xk, lo, hi)
+        if within_budget(xk):
+            found[:] = [xk]
+
     best = None
     start_cost = {}
     for name, u0 in starts.items():
@@ -485,27 +496,20 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
         u = u0
         if maxiter > 0:
             if constraints:
-                # SLSQP may stop at its iteration limit outside the budget: keep the last
-                # iterate within it (the start, if none)
-                within = [u0] if variation(u0) <= budget + n * eps else []
-
-                def keep(xk, within=within):
-                    xk = np.clip(xk, lo, hi)
-                    if variation(xk) <= budget + n * eps:
-                        within[:] = [xk]
-
+                found.clear()
+                keep(u0)   # the start, if no iterate comes within the budget
                 res = minimize(fun, u0, jac=True, method='SLSQP', bounds=[(lo, hi)] * n,
                                constraints=constraints, callback=keep,
                                options={'maxiter': int(maxiter), 'ftol': 1e-9})
                 keep(res.x)
-                if not within:
+                if not found:
                     continue  # this start's search never came within the budget
-                u = within[0]
+                u = found[0]
             else:
                 res = minimize(fun, u0, jac=True, method='L-BFGS-B', bounds=[(lo, hi)] * n,
                                options={'maxiter': int(maxiter)})
                 u = np.clip(res.x, lo, hi)
-        elif variation(u) > budget + n * eps:
+        elif not within_budget(u):
             continue  # a start outside the budget is not a candidate
         F = forces(u[:, None])[:, 0]
         j = float(cost(F[:, None])[0])
@@ -515,7 +519,8 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
         raise ValueError(f'no start ended within the variation budget of {budget:g} V')
     return {'mean_abs_error': best[0], 'start': best[1], 'start_cost': start_cost,
             'horizon': n * dt, 'commands': best[2].tolist(), 'force': best[3].tolist(),
-            'tv': variation(best[2]), 'tv_budget': budget if math.isfinite(budget) else None}
+            'tv': _variation(best[2], hold_command),
+            'tv_budget': budget if math.isfinite(budget) else None}
 
 
 # --------------------------------------------------------------------------- tuning
