@@ -343,9 +343,7 @@ class _StopRequest:
         if self.first is None:
             self.first = now
             if self.hard:
-                # where a stop hangs is otherwise lost with the process: faulthandler's C thread
-                # dumps every thread's Python stack even while the GIL is held, and during the
-                # atexit handlers of the finalisation; halfway between the watchdog and the alarm
+                # the stacks, halfway between the watchdog and the alarm (see the docstring)
                 faulthandler.dump_traceback_later(self.stop_timeout + HARD_STOP_MARGIN / 2.0,
                                                   file=sys.__stderr__)
                 signal.alarm(max(1, int(math.ceil(self.stop_timeout + HARD_STOP_MARGIN))))
