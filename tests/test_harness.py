@@ -40,13 +40,15 @@ def test_reference_profiles():
 
 @pytest.mark.parametrize('row', rp.ROWS)
 def test_every_controller_tracks_the_step(row):
-    # the conservative paper PID settles slowest: it gets a longer run before the window
-    exp = replace(STEP, duration=2.0, settle_time=1.5) if row == 'pid' else SHORT_STEP
+    # the conservative paper PID and the ADRC held to SMC sat's chattering settle slowest: they
+    # get a longer run before the window
+    slow = row in ('pid', 'adrc_tv')
+    exp = replace(STEP, duration=2.0, settle_time=1.5) if slow else SHORT_STEP
     res = run_controller(rp._law(row), rp.GAINS[row], None, exp, seed=3,
                          deadband=rp.DEADBAND, rate_filter=rp.RATE_FILTER)
     m = res.metrics()
     # reaches the 60 N step and holds it: settled error well below 1 N for every law
-    bound = 1.0 if row == 'pid' else 0.6
+    bound = 1.0 if slow else 0.6
     assert m.mean_abs_error_settled < bound
     assert abs(np.mean(res.true_force[-100:, 0]) - 60.0) < bound
     assert np.all(np.isfinite(res.command)) and np.all((res.command >= 0) & (res.command <= 10))
@@ -180,7 +182,7 @@ def test_quick_cli_writes_json(tmp_path, capsys):
     assert rob['plants'] == 4
     for row in rp.ROWS:
         assert rob[row]['median'] <= rob[row]['p95']
-    assert set(rob['afsmc_beats']) == {'pid', 'pid_tuned', 'smc_sgn', 'smc_sat', 'adrc'}
+    assert set(rob['afsmc_beats']) == {'pid', 'pid_tuned', 'smc_sgn', 'smc_sat', 'adrc', 'adrc_tv'}
     assert all(0.0 <= v <= 1.0 for v in rob['afsmc_beats'].values())
     assert len(list(plots.glob('*.png'))) == 11
     text = capsys.readouterr().out

@@ -87,3 +87,10 @@ adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: t
   b0_scale: 5.48
   discretisation: zoh
   transfer_time: 0.0
+adrc_tv:  # the same ADRC tuned with its chattering held to SMC sat's (reproduce_paper --tune-adrc-tv): DELIBERATE DEVIATION wc, wo, b0_scale
+  wc: 110.0
+  wo: 132.0
+  b0: 0.0
+  b0_scale: 0.89
+  discretisation: zoh
+  transfer_time: 0.0

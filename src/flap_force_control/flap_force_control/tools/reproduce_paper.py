@@ -4,7 +4,9 @@
 pi rad/s sine (about a 70 N preload, since a contact force cannot go negative) -- on the
 simulated pneumatic plant with sensor noise, for the four controllers of the paper (PID,
 SMC with sgn, SMC with sat(0.02), AFSMC) and two rows beyond the paper, a PID tuned on the
-nominal plant (``pid_tuned``) and a linear ADRC tuned the same way (``adrc``). The step also
+nominal plant (``pid_tuned``), a linear ADRC tuned the same way (``adrc``) and that ADRC tuned
+the same way with its chattering held to SMC sat's (``adrc_tv``, the chattering goal that AFSMC
+has to meet, as a constraint on the rival). The step also
 gets a ``limit`` row: the smallest mean |e| any controller could reach on the same plant and
 metric (:func:`step_limit`), and every row's ratio to it, and a ``bound`` row: the best 1 kHz
 command sequence found with the plant known exactly (:func:`step_bound`), which, unlike the
@@ -23,8 +25,8 @@ sets: pneumatic, curvature, wear, supply, combined = the full set), ``--robustne
 ``--bootstrap B`` (resamples), ``--robustness-data FILE`` (every plant's figures and error
 floor, .npz),
 ``--tune-afsmc`` (the same for AFSMC's adaptation gains),
-``--tune-adrc`` (the same for ADRC's bandwidths and b0 scale), ``--quick`` (short runs for
-tests). Progress goes to stderr.
+``--tune-adrc`` (the same for ADRC's bandwidths and b0 scale), ``--tune-adrc-tv`` (the same
+for the ``adrc_tv`` row), ``--quick`` (short runs for tests). Progress goes to stderr.
 
 The gains are documented in docs/controllers.md; they live in :data:`GAINS`.
 """
@@ -80,6 +82,8 @@ __all__ = [
     'tune_pid',
     'tune_afsmc',
     'tune_adrc',
+    'tv_penalty',
+    'TV_PENALTY',
     'PERTURBED',
     'perturbed_plants',
     'robustness',
@@ -96,8 +100,9 @@ PAPER_TABLE = {
 }
 PAPER_CHATTERING = {'pid': 'small', 'smc_sgn': 'large', 'smc_sat': 'moderate', 'afsmc': 'smaller'}
 
-#: Rows of the table: the paper's four controllers, the tuned PID and the tuned ADRC.
-ROWS = ('pid', 'smc_sgn', 'smc_sat', 'afsmc', 'pid_tuned', 'adrc')
+#: Rows of the table: the paper's four controllers, the tuned PID, the tuned ADRC and the ADRC
+#: tuned within SMC sat's chattering.
+ROWS = ('pid', 'smc_sgn', 'smc_sat', 'afsmc', 'pid_tuned', 'adrc', 'adrc_tv')
 #: The step's reference rows (no law): :func:`step_limit`, :func:`step_bound` and the bound
 #: within AFSMC's reach variation.
 REFERENCE_ROWS = ('limit', 'bound', 'bound_tv')
@@ -139,6 +144,10 @@ GAINS = {
     # the ADRCConfig defaults (wc, wo, b0_scale) are the cached result of tune_adrc() (the same
     # Nelder-Mead, budget and cost as pid_tuned, from Gao's rule wo = 5 wc at wc 40 rad/s, rounded)
     'adrc': ADRCConfig(),
+    # DELIBERATE DEVIATION (a second ADRC row): the cached result of tune_adrc(tv_bound=True), the
+    # same tuner, start and budget with the chattering TV above SMC sat's penalised on both
+    # experiments (docs/controllers.md, "ADRC within the chattering goal")
+    'adrc_tv': ADRCConfig(wc=110.0, wo=132.0, b0_scale=0.89),
 }
 #: Comment of each row in config/controller_gains.yaml.
 GAIN_NOTES = {
@@ -150,12 +159,14 @@ GAIN_NOTES = {
              '25 rad/s, gated composite adaptation: the AFSMCConfig defaults',
     'adrc': 'linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig '
             'defaults',
+    'adrc_tv': "the same ADRC tuned with its chattering held to SMC sat's (reproduce_paper "
+               '--tune-adrc-tv): DELIBERATE DEVIATION wc, wo, b0_scale',
 }
 
 
 def _law(row: str) -> str:
-    """Control law of a table row (``pid_tuned`` is a PID)."""
-    return 'pid' if row.startswith('pid') else row
+    """Control law of a table row (``pid_tuned`` is a PID, ``adrc_tv`` an ADRC)."""
+    return 'pid' if row.startswith('pid') else 'adrc' if row.startswith('adrc') else row
 
 
 def _experiments(quick: bool) -> dict[str, Experiment]:
@@ -619,7 +630,26 @@ def tune_afsmc(seed: int = 0, quick: bool = False, maxfev: int = 70, progress=No
     return base.replace(**{n: float(v) for n, v in zip(names, 10.0 ** r.x, strict=True)})
 
 
-def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=None) -> ADRCConfig:
+#: Weight of tune_adrc's valve-activity penalty (``tv_bound``) [N per unit of relative excess]:
+#: 10 % above the bound costs 0.5 N, about the whole step error of the best laws.
+TV_PENALTY = 5.0
+
+
+def tv_penalty(tv: float, bound: float, weight: float = TV_PENALTY) -> float:
+    """Exterior penalty of a run's chattering above a bound [N].
+
+    ``weight * max(0, tv / bound - 1)``; ``tv`` and ``bound`` in V/s (``bound > 0``); a
+    non-finite ``tv`` (a diverged run) costs 1e6 as in the tuners' cost.
+    """
+    if not bound > 0:
+        raise ValueError(f'bound must be > 0 V/s, got {bound!r}')
+    if not math.isfinite(tv):
+        return 1e6
+    return weight * max(0.0, tv / bound - 1.0)
+
+
+def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=None,
+              tv_bound: bool = False) -> ADRCConfig:
     """Tune ADRC's ``wc, wo, b0_scale`` with exactly :func:`tune_pid`'s effort.
 
     The same cost (mean|e|(step) + mean|e|(sine), nominal plant, one noise seed), the same
@@ -627,6 +657,10 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
     0.02, ``fatol`` 1e-3, an initial simplex of +0.5 decade per parameter) and the same kind of
     start, a conservative textbook point: Gao's rule ``wo = 5 wc`` at ``wc = 40 rad/s``, ``b0``
     from the nominal model (``b0_scale = 1``). The other fields stay as in :data:`GAINS`.
+
+    With ``tv_bound`` (the ``adrc_tv`` row) the cost adds, per experiment, :func:`tv_penalty`
+    of the run's chattering TV above SMC sat's on the same experiment and seed: the issue's
+    chattering goal for AFSMC, applied to ADRC as a constraint. Everything else is unchanged.
     """
     from scipy.optimize import minimize
 
@@ -635,11 +669,28 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
     params = PlantParams()
     base = GAINS['adrc']
     calls = [0]
+    bounds = {}
+    if tv_bound:
+        for name, exp in exps.items():
+            res = run_controller('smc_sat', GAINS['smc_sat'], params, exp, seed=seed,
+                                 nominal=nominal, deadband=DEADBAND, rate_filter=RATE_FILTER)
+            bounds[name] = float(res.metrics(0).chattering_tv)
 
     def cost(z):
         wc, wo, bs = (float(v) for v in 10.0 ** np.asarray(z))
         cfg = base.replace(wc=wc, wo=wo, b0_scale=bs)
-        total = _tuning_cost('adrc', cfg, exps, seed, nominal, params)
+        if tv_bound:
+            total = 0.0
+            for name, exp in exps.items():
+                try:
+                    m = run_controller('adrc', cfg, params, exp, seed=seed, nominal=nominal,
+                                       deadband=DEADBAND, rate_filter=RATE_FILTER).metrics(0)
+                    mae, tv = m.mean_abs_error, m.chattering_tv
+                except FloatingPointError:  # a diverging trial
+                    mae = tv = math.inf
+                total += (mae if math.isfinite(mae) else 1e6) + tv_penalty(tv, bounds[name])
+        else:
+            total = _tuning_cost('adrc', cfg, exps, seed, nominal, params)
         calls[0] += 1
         if progress:
             progress(f'tune-adrc {calls[0]}: wc {wc:.4g} wo {wo:.4g} b0_scale {bs:.4g} '
@@ -855,7 +906,7 @@ def _plots(results: dict, outdir: str, rob: dict | None) -> list[str]:
     files = []
     fig_no = {'step': 6, 'sine': 10}
     titles = {'pid': 'PID', 'smc_sgn': 'SMC (sgn)', 'smc_sat': 'SMC (sat 0.02)', 'afsmc': 'AFSMC',
-              'pid_tuned': 'PID (tuned)', 'adrc': 'ADRC'}
+              'pid_tuned': 'PID (tuned)', 'adrc': 'ADRC', 'adrc_tv': 'ADRC (TV)'}
     for ename, runs in results['runs'].items():
         for i, row in enumerate(PLOT_ROWS):
             if row not in runs:
@@ -915,6 +966,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="re-tune AFSMC's r1, r2, k, dead_zone instead of using the cache")
     ap.add_argument('--tune-adrc', action='store_true',
                     help="re-tune ADRC's wc, wo, b0_scale instead of using the cache")
+    ap.add_argument('--tune-adrc-tv', action='store_true',
+                    help="re-tune the adrc_tv row (ADRC held to SMC sat's chattering) instead of "
+                         'using the cache')
     ap.add_argument('--robustness', type=int, metavar='N', default=0,
                     help='also run the robustness study: N >= 200 plants per set, one batch each')
     ap.add_argument('--robustness-sets', metavar='SETS', default='all',
@@ -960,6 +1014,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         gains['adrc'] = tune_adrc(quick=args.quick, maxiter=10 if args.quick else 60,
                                   progress=_eprint)
         _eprint(f"adrc: {gains['adrc']}")
+    if args.tune_adrc_tv:
+        _eprint("tuning adrc_tv (as adrc, its chattering held to SMC sat's) ...")
+        gains['adrc_tv'] = tune_adrc(quick=args.quick, maxiter=10 if args.quick else 60,
+                                     progress=_eprint, tv_bound=True)
+        _eprint(f"adrc_tv: {gains['adrc_tv']}")
     results = run_experiments(seeds=args.seeds, quick=args.quick, gains=gains, progress=_eprint,
                               keep_runs=bool(args.plots))
     print(f'Table 2 reproduction: mean over {args.seeds} seed(s), sensor noise '
