@@ -64,10 +64,12 @@ def _with_b(ctrl):
 
 
 # --------------------------------------------------------------------------- the two modes
+@pytest.mark.parametrize('command_filter', [0.0, 300.0])
 @pytest.mark.parametrize('disc', ['zoh', 'euler'])
 @pytest.mark.parametrize('transfer_time', [0.0, 0.02])
 @pytest.mark.parametrize('seed', range(4))
-def test_scalar_path_equals_batch_path_at_random_states(disc, transfer_time, seed):
+def test_scalar_path_equals_batch_path_at_random_states(disc, transfer_time, seed,
+                                                        command_filter):
     """One batch controller against n scalar ones: every output field and the ESO to 1e-12.
 
     Random states around the operating range, random references (steps, rates, accelerations),
@@ -77,7 +79,7 @@ def test_scalar_path_equals_batch_path_at_random_states(disc, transfer_time, see
     n = 30
     cfg = ADRCConfig(wc=float(rng.uniform(20, 150)), wo=float(rng.uniform(100, 900)),
                      b0_scale=float(rng.uniform(0.5, 2.0)), discretisation=disc,
-                     transfer_time=transfer_time)
+                     transfer_time=transfer_time, command_filter=command_filter)
     batch = make_controller('adrc', cfg, NOMINAL, batch=n)
     singles = [make_controller('adrc', cfg, NOMINAL) for _ in range(n)]
     limited = []
@@ -187,15 +189,61 @@ def test_applied_effort_feeds_the_observer_under_saturation():
     assert abs(rec2['x'][-1, 0] - 1.0) < 0.01
 
 
+# --------------------------------------------------------------------------- command filter
+@pytest.mark.parametrize('wf, h', [(100.0, 1e-3), (1000.0, 1e-3), (300.0, 2e-3)])
+def test_command_filter_is_a_first_order_lag_from_the_laws_first_effort(wf, h):
+    """The first effort is the law's; the next moves by ``1 - exp(-wf h)`` towards the law's.
+
+    Both controllers are fed the same first effort, so their observers agree at the second
+    update and the unfiltered one's effort there is the filtered one's target.
+    """
+    plain = make_controller('adrc', {}, NOMINAL, deadband=FREE)
+    filt = make_controller('adrc', {'command_filter': wf}, NOMINAL, deadband=FREE)
+    u1 = [c.update(40.0, 5.0, 60.0, 0.0, 0.0, h).effort for c in (plain, filt)]
+    assert u1[0] == u1[1]
+    target = plain.update(41.0, 400.0, 60.0, 0.0, 0.0, h).effort
+    u2 = filt.update(41.0, 400.0, 60.0, 0.0, 0.0, h).effort
+    a = 1.0 - math.exp(-wf * h)
+    assert abs(target - u1[0]) > 0.1  # a move the filter has to slow down
+    assert u2 == pytest.approx(u1[0] + a * (target - u1[0]), rel=1e-12)
+
+
+def test_command_filter_rejects_a_constant_disturbance_and_cuts_the_noise_on_the_valve():
+    """With the filter the loop still removes a constant disturbance, and moves the valve less.
+
+    The disturbance with ``b`` wrong by 0.6x; the valve's movement under sensor noise against
+    the same gains without the filter.
+    """
+    w = -2.0e4
+    b = lambda u: 0.6 * (NOMINAL.g_intake if u >= 0 else NOMINAL.g_exhaust)  # noqa: E731
+    ctrl = _with_b(ADRCController(ADRCConfig(wc=40.0, wo=300.0, b0_scale=1.0,
+                                             command_filter=200.0), NOMINAL,
+                                  deadband=FREE))
+    rec = _ideal_loop(ctrl, lambda x, v: w, b, 30.0, 1.5)
+    assert abs(rec['x'][-1, 0] - 30.0) < 1e-6
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0.0, 0.1, 2000)
+    tv = {}
+    for wf in (0.0, 200.0):
+        c = make_controller('adrc', {'wc': 40.0, 'wo': 300.0, 'b0_scale': 1.0,
+                                     'command_filter': wf}, NOMINAL,
+                            deadband=FREE)
+        u = [c.update(30.0 + n, 0.0, 30.0, 0.0, 0.0, 1e-3).effort for n in noise]
+        tv[wf] = float(np.sum(np.abs(np.diff(u[1000:]))))
+    assert tv[200.0] < 0.7 * tv[0.0], tv
+
+
 # --------------------------------------------------------------------------- take-over
+@pytest.mark.parametrize('command_filter', [0.0, 200.0])
 @pytest.mark.parametrize('transfer_time', [0.0, 0.05])
 @pytest.mark.parametrize('batch', [None, 4])
-def test_take_over_is_bumpless(transfer_time, batch):
+def test_take_over_is_bumpless(transfer_time, batch, command_filter):
     """First command after transfer() equals the previous controller's last one (1e-9 V)."""
     prev = make_controller('pid', {}, NOMINAL, batch=batch)
     for _ in range(50):
         last = prev.update(30.0, 100.0, 35.0, 0.0, 0.0, 1e-3).command
-    ctrl = make_controller('adrc', {'transfer_time': transfer_time}, NOMINAL, batch=batch)
+    ctrl = make_controller('adrc', {'transfer_time': transfer_time,
+                                    'command_filter': command_filter}, NOMINAL, batch=batch)
     for _ in range(20):  # an ADRC that ran before (its ESO is re-initialised on take-over)
         ctrl.update(10.0, 0.0, 60.0, 0.0, 0.0, 1e-3)
     ctrl.transfer(last)
@@ -217,6 +265,7 @@ def test_reset_starts_the_observer_from_the_measurement_and_the_nominal_model():
     ({'wc': 0.0}, 'wc'), ({'wc': -1.0}, 'wc'), ({'wo': math.nan}, 'wo'), ({'wo': math.inf}, 'wo'),
     ({'b0': -1.0}, 'b0'), ({'b0_scale': 0.0}, 'b0_scale'), ({'transfer_time': -0.1}, 'transfer'),
     ({'discretisation': 'tustin'}, 'discretisation'), ({'wc': 'fast'}, 'wc'),
+    ({'command_filter': -1.0}, 'command_filter'), ({'command_filter': math.nan}, 'command_filter'),
 ])
 def test_validate_refuses_with_a_reason(kw, words):
     cfg = ADRCConfig()

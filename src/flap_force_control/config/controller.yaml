@@ -80,6 +80,7 @@
       b0_scale: 5.48                          # [-] range 0.001..1000.0
       discretisation: "zoh"                   # one of zoh|euler
       transfer_time: 0.0                      # [s] range 0.0..10.0
+      command_filter: 0.0                     # [rad/s] range 0.0..100000.0
     valve:
       neutral_voltage: 5.0                    # [V] range 0.0..10.0
       band: 0.2                               # [V] range 0.0..5.0

@@ -87,10 +87,12 @@ adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: t
   b0_scale: 5.48
   discretisation: zoh
   transfer_time: 0.0
-adrc_tv:  # the same ADRC tuned with its chattering held to SMC sat's (reproduce_paper --tune-adrc-tv): DELIBERATE DEVIATION wc, wo, b0_scale
-  wc: 110.0
-  wo: 132.0
+  command_filter: 0.0
+adrc_tv:  # the same ADRC with a command filter, tuned with its chattering held to SMC sat's (reproduce_paper --tune-adrc-tv): DELIBERATE DEVIATION wc, wo, b0_scale, command_filter
+  wc: 196.0
+  wo: 245.0
   b0: 0.0
-  b0_scale: 0.89
+  b0_scale: 1.27
   discretisation: zoh
   transfer_time: 0.0
+  command_filter: 55.0

@@ -179,6 +179,9 @@ def groups() -> dict[str, list[ParamSpec]]:
           choices=('zoh', 'euler')),
         S('adrc.transfer_time', 'ADRC take-over: 0 puts the offset into the disturbance '
           'estimate; > 0 blends it out over this time.', 's', 0.0, 10.0),
+        S('adrc.command_filter', 'ADRC first-order low-pass on the effort inside the observer '
+          'loop (the observer sees the filtered effort; cuts the noise its gains carry to the '
+          'valve); 0: off.', 'rad/s', 0.0, 1e5),
     ], 'valve': [
         S('valve.neutral_voltage', 'Valve neutral voltage U0 (ports closed).', 'V', 0.0, 10.0),
         S('valve.band', 'Assumed half-width of the valve dead band (compensated).', 'V', 0.0, 5.0),

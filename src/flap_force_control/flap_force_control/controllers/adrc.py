@@ -48,6 +48,15 @@ Discretisation (``discretisation``, both at the control period ``h`` of each upd
 Anti-windup: the ESO is fed the effort actually applied (after the effort limits), so when the
 valve saturates ``z_3`` keeps estimating the real disturbance instead of winding up.
 
+Command filter (``command_filter`` ``w_f`` [rad/s] > 0; 0: off, the default): the effort passes
+a first-order low-pass inside the observer's loop before the dead-band compensation,
+``u_k = u_{k-1} + (1 - exp(-w_f h)) (u^*_k - u_{k-1})``, ``u^*`` the law's effort and ``u_{k-1}``
+the previous applied (limited) effort, so the filter does not wind up either. The ESO is fed the
+filtered effort, which is what the plant receives; the loop's extra lag is left to the tuning.
+It cuts the sensor noise that the observer's gains carry to the valve, the usual way to lower
+ADRC's chattering without slowing its observer. It starts (and restarts at a take-over) from the
+law's first effort.
+
 Start and bumpless take-over: at the first update after :meth:`reset` the ESO starts from the
 measurement, ``z_1 = y``, ``z_2 = y'`` (the measured-rate filter's estimate), and ``z_3`` from
 the nominal model, ``f_nom(y, y')`` (0 without one). At the first update after
@@ -86,10 +95,14 @@ class ADRCConfig(ConfigMixin):
     b0_scale: float = 5.48  # factor on b0 (on both nominal gains when b0 = 0) [-]
     discretisation: str = 'zoh'  # ESO at the sample period: "zoh" (exact, current form), "euler"
     transfer_time: float = 0.0  # take-over: 0 puts the offset into z3; > 0 blends it out [s]
+    # first-order low-pass on the effort inside the observer's loop (the ESO sees the filtered
+    # effort) [rad/s]; 0: off
+    command_filter: float = 0.0
 
     def validate(self) -> str | None:
         r = first_reason(
             check_positive('wc', self.wc),
+            check_nonnegative('command_filter', self.command_filter),
             check_positive('wo', self.wo),
             check_nonnegative('b0', self.b0),
             check_positive('b0_scale', self.b0_scale),
@@ -174,6 +187,9 @@ class ADRCController(Controller):
         self._transfer_time = c.transfer_time
         self._h = None
         self._l = (0.0, 0.0, 0.0)
+        self._wf = float(c.command_filter)
+        self._h_f = None
+        self._a_f = 1.0
         self.reset()
 
     def reset(self) -> None:
@@ -181,6 +197,7 @@ class ADRCController(Controller):
         super().reset()
         self.z1 = self.z2 = self.z3 = None  # ESO state: force [N], rate [N/s], f [N/s^2]
         self._bu = 0.0  # b_0 u of the last applied effort [N/s^2]
+        self._uf = None  # command filter: the last applied effort [V]; None: start from the law
 
     @property
     def gains(self) -> tuple[float, float]:
@@ -201,6 +218,7 @@ class ADRCController(Controller):
         b_in, b_ex = self._b_in, self._b_ex
         if self.z1 is None or self._pending_transfer is not None:
             # start (or take over) from the measurement
+            self._uf = None
             self.z1 = ops.copy(x)
             self.z2 = ops.copy(dx)
             prev = self._pending_transfer
@@ -229,7 +247,15 @@ class ADRCController(Controller):
         u = num / g
         if self._transfer_time > 0.0:
             u = self._blend(u, h)
+        if self._wf > 0.0:
+            if self._uf is not None:
+                if h != self._h_f:
+                    self._h_f = h
+                    self._a_f = 1.0 - math.exp(-self._wf * h)
+                u = self._uf + self._a_f * (u - self._uf)
         out, u_applied = self._finish(ops, u, e, de, None, self.z3, g)
         self._bu = ops.where(u_applied >= 0.0, b_in, b_ex) * u_applied
+        if self._wf > 0.0:
+            self._uf = u_applied
         return out
 

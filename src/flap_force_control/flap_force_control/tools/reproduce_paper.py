@@ -3,11 +3,11 @@
 ``reproduce_paper`` runs the paper's two simulation experiments -- a 60 N step and a 60 N,
 pi rad/s sine (about a 70 N preload, since a contact force cannot go negative) -- on the
 simulated pneumatic plant with sensor noise, for the four controllers of the paper (PID,
-SMC with sgn, SMC with sat(0.02), AFSMC) and two rows beyond the paper, a PID tuned on the
+SMC with sgn, SMC with sat(0.02), AFSMC) and three rows beyond the paper, a PID tuned on the
 nominal plant (``pid_tuned``), a linear ADRC tuned the same way (``adrc``) and that ADRC tuned
-the same way with its chattering held to SMC sat's (``adrc_tv``, the chattering goal that AFSMC
-has to meet, as a constraint on the rival). The step also
-gets a ``limit`` row: the smallest mean |e| any controller could reach on the same plant and
+the same way, with a low-pass on its command, with its chattering held to SMC sat's
+(``adrc_tv``, the chattering goal that AFSMC has to meet, as a constraint on the rival). The step
+also gets a ``limit`` row: the smallest mean |e| any controller could reach on the same plant and
 metric (:func:`step_limit`), and every row's ratio to it, and a ``bound`` row: the best 1 kHz
 command sequence found with the plant known exactly (:func:`step_bound`), which, unlike the
 limit, has to stop the force with the valve, and a ``bound_tv`` row: the same search held to
@@ -144,10 +144,11 @@ GAINS = {
     # the ADRCConfig defaults (wc, wo, b0_scale) are the cached result of tune_adrc() (the same
     # Nelder-Mead, budget and cost as pid_tuned, from Gao's rule wo = 5 wc at wc 40 rad/s, rounded)
     'adrc': ADRCConfig(),
-    # DELIBERATE DEVIATION (a second ADRC row): the cached result of tune_adrc(tv_bound=True), the
-    # same tuner, start and budget with the chattering TV above SMC sat's penalised on both
-    # experiments (docs/controllers.md, "ADRC within the chattering goal")
-    'adrc_tv': ADRCConfig(wc=110.0, wo=132.0, b0_scale=0.89),
+    # DELIBERATE DEVIATION (a second ADRC row): the cached result of tune_adrc(tv_bound=True,
+    # command_filter=True), the same tuner, start and budget with the chattering TV above SMC
+    # sat's penalised on both experiments and the effort's low-pass as a fourth parameter
+    # (docs/controllers.md, "ADRC within the chattering goal")
+    'adrc_tv': ADRCConfig(wc=196.0, wo=245.0, b0_scale=1.27, command_filter=55.0),
 }
 #: Comment of each row in config/controller_gains.yaml.
 GAIN_NOTES = {
@@ -159,8 +160,9 @@ GAIN_NOTES = {
              '25 rad/s, gated composite adaptation: the AFSMCConfig defaults',
     'adrc': 'linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig '
             'defaults',
-    'adrc_tv': "the same ADRC tuned with its chattering held to SMC sat's (reproduce_paper "
-               '--tune-adrc-tv): DELIBERATE DEVIATION wc, wo, b0_scale',
+    'adrc_tv': "the same ADRC with a command filter, tuned with its chattering held to SMC sat's "
+               '(reproduce_paper --tune-adrc-tv): DELIBERATE DEVIATION wc, wo, b0_scale, '
+               'command_filter',
 }
 
 
@@ -649,7 +651,7 @@ def tv_penalty(tv: float, bound: float, weight: float = TV_PENALTY) -> float:
 
 
 def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=None,
-              tv_bound: bool = False) -> ADRCConfig:
+              tv_bound: bool = False, command_filter: bool = False) -> ADRCConfig:
     """Tune ADRC's ``wc, wo, b0_scale`` with exactly :func:`tune_pid`'s effort.
 
     The same cost (mean|e|(step) + mean|e|(sine), nominal plant, one noise seed), the same
@@ -660,7 +662,10 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
 
     With ``tv_bound`` (the ``adrc_tv`` row) the cost adds, per experiment, :func:`tv_penalty`
     of the run's chattering TV above SMC sat's on the same experiment and seed: the issue's
-    chattering goal for AFSMC, applied to ADRC as a constraint. Everything else is unchanged.
+    chattering goal for AFSMC, applied to ADRC as a constraint. With ``command_filter`` the
+    search also tunes the effort's low-pass (``command_filter``, log10, from 300 rad/s, about
+    7.5 ``wc`` at the start; the same options, a fourth +0.5 decade in the simplex). Everything
+    else is unchanged.
     """
     from scipy.optimize import minimize
 
@@ -676,9 +681,11 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
                                  nominal=nominal, deadband=DEADBAND, rate_filter=RATE_FILTER)
             bounds[name] = float(res.metrics(0).chattering_tv)
 
+    names = ('wc', 'wo', 'b0_scale') + (('command_filter',) if command_filter else ())
+
     def cost(z):
-        wc, wo, bs = (float(v) for v in 10.0 ** np.asarray(z))
-        cfg = base.replace(wc=wc, wo=wo, b0_scale=bs)
+        vals = dict(zip(names, (float(v) for v in 10.0 ** np.asarray(z)), strict=True))
+        cfg = base.replace(**vals)
         if tv_bound:
             total = 0.0
             for name, exp in exps.items():
@@ -693,16 +700,16 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
             total = _tuning_cost('adrc', cfg, exps, seed, nominal, params)
         calls[0] += 1
         if progress:
-            progress(f'tune-adrc {calls[0]}: wc {wc:.4g} wo {wo:.4g} b0_scale {bs:.4g} '
-                     f'-> {total:.4f} N')
+            progress(f'tune-adrc {calls[0]}: '
+                     + ' '.join(f'{n} {v:.4g}' for n, v in vals.items()) + f' -> {total:.4f} N')
         return total
 
-    z0 = np.log10([40.0, 200.0, 1.0])
+    z0 = np.log10([40.0, 200.0, 1.0, 300.0][:len(names)])
+    d = len(z0)
     r = minimize(cost, z0, method='Nelder-Mead',
                  options={'maxiter': maxiter, 'xatol': 0.02, 'fatol': 1e-3,
-                          'initial_simplex': z0 + np.vstack([np.zeros(3), 0.5 * np.eye(3)])})
-    wc, wo, bs = (float(v) for v in 10.0 ** r.x)
-    return base.replace(wc=wc, wo=wo, b0_scale=bs)
+                          'initial_simplex': z0 + np.vstack([np.zeros(d), 0.5 * np.eye(d)])})
+    return base.replace(**{n: float(v) for n, v in zip(names, 10.0 ** r.x, strict=True)})
 
 
 # --------------------------------------------------------------------------- robustness
@@ -1017,7 +1024,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.tune_adrc_tv:
         _eprint("tuning adrc_tv (as adrc, its chattering held to SMC sat's) ...")
         gains['adrc_tv'] = tune_adrc(quick=args.quick, maxiter=10 if args.quick else 60,
-                                     progress=_eprint, tv_bound=True)
+                                     progress=_eprint, tv_bound=True, command_filter=True)
         _eprint(f"adrc_tv: {gains['adrc_tv']}")
     results = run_experiments(seeds=args.seeds, quick=args.quick, gains=gains, progress=_eprint,
                               keep_runs=bool(args.plots))
