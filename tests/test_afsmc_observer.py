@@ -280,10 +280,11 @@ def test_scalar_paths_equal_batch_path_at_random_states(backend, seed, composite
 
 
 # --------------------------------------------------------------------------- take-over
+@pytest.mark.parametrize('command_filter', [0.0, 1000.0])
 @pytest.mark.parametrize('previous', ['pid', 'adrc', 'afsmc'])
 @pytest.mark.parametrize('batch', [None, 4])
 @pytest.mark.parametrize('target', [34.9, 60.0])  # |s| 100 N/s (d acts) or 2100 N/s (blend)
-def test_take_over_is_bumpless(previous, batch, target):
+def test_take_over_is_bumpless(previous, batch, target, command_filter):
     """First command after transfer() equals the previous controller's last one (1e-9 V).
 
     Inside the adaptation region through z3, outside it through the blend; either way the next
@@ -292,13 +293,40 @@ def test_take_over_is_bumpless(previous, batch, target):
     prev = make_controller(previous, {}, NOMINAL, batch=batch)
     for k in range(50):
         last = prev.update(34.0 + 0.01 * k, 20.0, 34.5, 0.0, 0.0, 1e-3).command
-    ctrl = make_controller('afsmc', {'observer_bandwidth': 60.0}, NOMINAL, batch=batch)
+    ctrl = make_controller('afsmc', {'observer_bandwidth': 60.0, 'command_filter': command_filter},
+                           NOMINAL, batch=batch)
     for _ in range(20):  # an AFSMC that ran before (its observer restarts on take-over)
         ctrl.update(10.0, 0.0, 60.0, 0.0, 0.0, 1e-3)
     ctrl.transfer(last)
     cmd = [ctrl.update(34.5 + 0.02 * k, 20.0, target, 0.0, 0.0, 1e-3).command for k in range(5)]
     np.testing.assert_allclose(cmd[0], last, atol=1e-9)
     assert np.max(np.abs(np.diff(cmd, axis=0))) < 0.2
+
+
+# --------------------------------------------------------------------------- command filter
+@pytest.mark.parametrize('observer', [0.0, 50.0])
+@pytest.mark.parametrize('wf, h', [(300.0, 1e-3), (1000.0, 1e-3), (1000.0, 2.5e-3)])
+def test_command_filter_is_a_first_order_lag_from_the_laws_first_effort(observer, wf, h):
+    """The first effort is the law's; the next moves by ``1 - exp(-wf h)`` towards the law's.
+
+    Both controllers apply the same first effort, so their observers and rule bases agree at the
+    second update and the unfiltered one's effort there is the filtered one's target.
+    """
+    cfg = {'observer_bandwidth': observer, 'adapt_limit': math.inf, 'dead_zone': 0.0}
+    plain = make_controller('afsmc', cfg, NOMINAL)
+    filt = make_controller('afsmc', {**cfg, 'command_filter': wf}, NOMINAL)
+    u1 = [c.update(40.0, 5.0, 42.0, 0.0, 0.0, h).effort for c in (plain, filt)]
+    assert u1[0] == u1[1]
+    target = plain.update(40.5, 300.0, 42.0, 0.0, 0.0, h).effort
+    u2 = filt.update(40.5, 300.0, 42.0, 0.0, 0.0, h).effort
+    assert abs(target - u1[0]) > 0.01  # a move the filter has to slow down
+    assert u2 == pytest.approx(u1[0] + (1.0 - math.exp(-wf * h)) * (target - u1[0]), rel=1e-12)
+
+
+@pytest.mark.parametrize('value', [-1.0, math.nan, math.inf])
+def test_command_filter_refuses_a_bandwidth_that_is_not_finite_and_nonnegative(value):
+    with pytest.raises(ValueError, match='command_filter'):
+        AFSMCConfig(command_filter=value)
 
 
 # --------------------------------------------------------------------------- composite law

@@ -529,6 +529,8 @@ _LAWS = [
         },
     ),
     ('afsmc', {'observer_bandwidth': 80.0, 'composite_gain': 1e-3, 'composite_effort_max': 1.0}),
+    ('afsmc', {'observer_bandwidth': 50.0, 'command_filter': 1000.0}),
+    ('afsmc', {'observer_bandwidth': 0.0, 'command_filter': 300.0}),
 ]
 
 

@@ -80,6 +80,7 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), disturbance o
   composite_gain: 0.003
   composite_effort_max: 0.72
   adapt_effort_max: 1.0
+  command_filter: 0.0
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults
   wc: 534.0
   wo: 444.0

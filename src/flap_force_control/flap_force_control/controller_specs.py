@@ -169,6 +169,9 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.composite_effort_max', 'AFSMC composite adaptation: no composite term while '
           'the applied effort exceeds this (near the force ceiling; inf: never).', 'V', 0.0, inf,
           allow_inf=True),
+        S('afsmc.command_filter', 'AFSMC first-order low-pass on the effort (the observer and '
+          'the adaptation see the filtered effort; less valve movement under noise, less delay '
+          'margin); 0: off.', 'rad/s', 0.0, 1e5),
     ], 'adrc': [
         S('adrc.wc', 'ADRC controller bandwidth (kp = wc^2, kd = 2 wc).', 'rad/s', 0.1, 1e5),
         S('adrc.wo', 'ADRC observer bandwidth (three ESO poles at -wo).', 'rad/s', 0.1, 1e6),

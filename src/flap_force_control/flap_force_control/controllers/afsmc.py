@@ -91,6 +91,14 @@ Initial parameters: ``theta_f0[l] = f_nom(z_l)`` at the rule centres ``z_l`` (fo
 at ``x = operating_point + e_l``), ``theta_g0 = g_intake`` / ``g_exhaust`` (their mean for a
 single ``g``). Discrete time: forward Euler of the adaptive laws at the control period.
 
+Command filter (``command_filter`` ``w_f`` [rad/s] > 0; 0: off, the default): the effort passes
+a first-order low-pass before the dead-band compensation,
+``u_k = u_{k-1} + (1 - exp(-w_f h)) (u^*_k - u_{k-1})``, ``u^*`` the law's effort and ``u_{k-1}``
+the previous applied (limited) effort; the observer and the adaptive laws see the filtered,
+applied effort, which is what the plant receives. It starts (and restarts at a take-over) from
+the law's first effort. It lowers the valve's movement under sensor noise (docs/controllers.md,
+"A command filter for AFSMC"); the loop's extra lag costs delay margin.
+
 Bumpless take-over: a decaying offset (see :meth:`Controller._blend`); with the disturbance
 observer, through ``z_3`` (above).
 """
@@ -201,10 +209,14 @@ class AFSMCConfig(SlidingModeConfig):
     # the rule base, which would otherwise learn the ceiling and carry it down the next flank
     # (docs/controllers.md, "The adaptation's effort gate") [V]; inf: never
     adapt_effort_max: float = 1.0
+    # first-order low-pass on the effort before the dead-band compensation (the observer and the
+    # adaptation see the filtered effort) [rad/s]; 0: off (docs/controllers.md)
+    command_filter: float = 0.0
 
     def validate(self) -> str | None:
         r = first_reason(
             super().validate(),
+            check_nonnegative('command_filter', self.command_filter),
             check_nonnegative('observer_bandwidth', self.observer_bandwidth),
             check_nonnegative('composite_gain', self.composite_gain),
             check_nonnegative('r1', self.r1),
@@ -332,6 +344,10 @@ class AFSMCController(SlidingModeController):
             self._tables = self._kernels.pack_tables(self.fuzzy)
         self._wo = float(c.observer_bandwidth)
         self._kc = float(c.composite_gain)
+        self._wf = float(c.command_filter)
+        self._h_f = None
+        self._a_f = 1.0
+        self._h_now = 0.0
         self._h_obs = None
         self._l_obs = (0.0, 0.0, 0.0)
         self._xi = np.empty((self._n, self.n_rules))
@@ -345,6 +361,7 @@ class AFSMCController(SlidingModeController):
         super().reset()
         self.z1 = self.z2 = self.z3 = None  # observer: force [N], rate [N/s], d [N/s^2]
         self._acc = 0.0  # f_hat + g_hat u_applied of the last update [N/s^2]
+        self._uf = None  # command filter: the last applied effort [V]; None: start from the law
         self._theta = np.repeat(self._theta0[:, None, :], self._n, axis=1)  # (3, n, m)
         if self.batch is None:
             self._theta_s = self._theta.reshape(3, self.n_rules)  # (3, m) view for the kernels
@@ -394,7 +411,26 @@ class AFSMCController(SlidingModeController):
         """
         return self.z3
 
+    def transfer(self, previous_command, transfer_time: float | None = None) -> None:
+        """As :meth:`Controller.transfer`; the command filter restarts from the take-over."""
+        super().transfer(previous_command, transfer_time)
+        self._uf = None
+
+    def _finish(self, ops, u, e, de, s, fh, gh):
+        if self._wf <= 0.0:
+            return super()._finish(ops, u, e, de, s, fh, gh)
+        if self._uf is not None:
+            h = self._h_now
+            if h != self._h_f:
+                self._h_f = h
+                self._a_f = 1.0 - math.exp(-self._wf * h)
+            u = self._uf + self._a_f * (u - self._uf)
+        out, u_applied = super()._finish(ops, u, e, de, s, fh, gh)
+        self._uf = u_applied
+        return out, u_applied
+
     def _step(self, ops, x, dx, xd, dxd, ddxd, h):
+        self._h_now = h
         if self._wo <= 0.0:
             return super()._step(ops, x, dx, xd, dxd, ddxd, h)
         c = self.config
