@@ -177,7 +177,7 @@ def test_validate_refuses_a_restart_inside_the_region(kw, words):
 
 
 def test_on_by_default_and_the_composite_gain_inert_without_it():
-    """Default: the observer at 25 rad/s with the gated composite law (3.0e-3 s), k 2.0e3.
+    """Default: the observer at 50 rad/s, the gated composite law (3.0e-3 s), k 6.0e3, filter 1000.
 
     ``observer_bandwidth`` 0 is the paper's law; with the observer off the composite gain has
     nothing to act on, so the default's composite gain with ``observer_bandwidth`` 0 gives the
@@ -185,8 +185,8 @@ def test_on_by_default_and_the_composite_gain_inert_without_it():
     from both.
     """
     c = AFSMCConfig()
-    assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max, c.k) == (
-        25.0, 3.0e-3, 0.72, 2.0e3)
+    assert (c.observer_bandwidth, c.composite_gain, c.composite_effort_max, c.k,
+            c.command_filter) == (50.0, 3.0e-3, 0.72, 6.0e3, 1000.0)
     a = make_controller('afsmc', {'observer_bandwidth': 0.0, 'composite_gain': 0.0}, NOMINAL)
     b = make_controller('afsmc', {'observer_bandwidth': 0.0}, NOMINAL)
     on = make_controller('afsmc', {}, NOMINAL)
@@ -313,7 +313,7 @@ def test_command_filter_is_a_first_order_lag_from_the_laws_first_effort(observer
     second update and the unfiltered one's effort there is the filtered one's target.
     """
     cfg = {'observer_bandwidth': observer, 'adapt_limit': math.inf, 'dead_zone': 0.0}
-    plain = make_controller('afsmc', cfg, NOMINAL)
+    plain = make_controller('afsmc', {**cfg, 'command_filter': 0.0}, NOMINAL)
     filt = make_controller('afsmc', {**cfg, 'command_filter': wf}, NOMINAL)
     u1 = [c.update(40.0, 5.0, 42.0, 0.0, 0.0, h).effort for c in (plain, filt)]
     assert u1[0] == u1[1]
@@ -444,7 +444,7 @@ def test_validate_refuses_bad_composite_gains_with_a_reason(kw, words):
 
 def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_bandwidth']
-    assert spec.unit == 'rad/s' and spec.default == 25.0
+    assert spec.unit == 'rad/s' and spec.default == 50.0
     assert spec.min == 0.0 and spec.max >= 1e3
     assert 'observer' in spec.description and '0: off' in spec.description
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.composite_gain']
@@ -452,6 +452,9 @@ def test_node_parameter_spec():
     (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.observer_restart']
     assert spec.default == 1.0 and spec.min == 1.0 and spec.allow_inf
     assert 'adapt_limit' in spec.description
+    (spec,) = [s for s in groups()['afsmc'] if s.name == 'afsmc.command_filter']
+    assert spec.unit == 'rad/s' and spec.default == 1000.0 and spec.min == 0.0
+    assert '0: off' in spec.description
 
 
 # --------------------------------------------------------------------------- long hold

@@ -46,7 +46,7 @@
       transfer_time: 0.05                     # [s] range 0.0001..10.0
     afsmc:
       c1: 80.0                                # [1/s] range 0.01..10000.0
-      k: 2000.0                               # [N/s^2] range 0.0..100000000.0
+      k: 6000.0                               # [N/s^2] range 0.0..100000000.0
       tau: 200.0                              # [1/s] range 0.0..100000.0
       switching: "sat"                        # one of sat|sgn
       phi: 0.02                               # [-] range 1e-06..10.0
@@ -68,12 +68,12 @@
       separate_g: true
       freeze_when_limited: true
       transfer_time: 0.05                     # [s] range 0.0001..10.0
-      observer_bandwidth: 25.0                # [rad/s] range 0.0..100000.0
+      observer_bandwidth: 50.0                # [rad/s] range 0.0..100000.0
       observer_restart: 1.0                   # [-] range 1.0..inf
       composite_gain: 0.003                   # [s] range 0.0..1.0
       adapt_effort_max: 1.0                   # [V] range 0.0..inf
       composite_effort_max: 0.72              # [V] range 0.0..inf
-      command_filter: 0.0                     # [rad/s] range 0.0..100000.0
+      command_filter: 1000.0                  # [rad/s] range 0.0..100000.0
     adrc:
       wc: 534.0                               # [rad/s] range 0.1..100000.0
       wo: 444.0                               # [rad/s] range 0.1..1000000.0

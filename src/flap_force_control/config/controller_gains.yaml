@@ -50,9 +50,9 @@ smc_sat:  # SMC with sat(s/(phi S)), S = c1 * force_scale
   sat_scale: 0.0
   force_scale: 200.0
   transfer_time: 0.05
-afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), disturbance observer 25 rad/s, gated composite adaptation: the AFSMCConfig defaults
+afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), command filter 1000 rad/s, disturbance observer 50 rad/s, gated composite adaptation: the AFSMCConfig defaults
   c1: 80.0
-  k: 2000.0
+  k: 6000.0
   tau: 200.0
   switching: sat
   phi: 0.02
@@ -75,12 +75,12 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), disturbance o
   freeze_when_limited: true
   law: corrected
   transfer_time: 0.05
-  observer_bandwidth: 25.0
+  observer_bandwidth: 50.0
   observer_restart: 1.0
   composite_gain: 0.003
   composite_effort_max: 0.72
   adapt_effort_max: 1.0
-  command_filter: 0.0
+  command_filter: 1000.0
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults
   wc: 534.0
   wo: 444.0

@@ -154,15 +154,17 @@ class AFSMCConfig(SlidingModeConfig):
     """Gains, rule base and robustness options of the AFSMC (defaults: pneumatic force loop).
 
     The sliding surface and reaching-law fields ``c1, k, tau, switching, phi, sat_scale,
-    force_scale`` are those of :class:`~.smc.SlidingModeConfig` (here ``k = 2.0e3``,
-    ``switching = "sat"``). The default (2026-12-22) runs the disturbance observer at 25 rad/s
-    with the gated composite adaptation (3.0e-3 s, 0.72 V; 5.6e-4 s with ``k = 2.7e3`` until
-    the fourth session of that day); ``observer_bandwidth = 0`` with ``k = 3.9e3`` is the paper's
-    law as tuned here (docs/controllers.md, "The default of 2026-12-22" and "The composite gain
-    of 2026-12-22").
+    force_scale`` are those of :class:`~.smc.SlidingModeConfig` (here ``k = 6.0e3``,
+    ``switching = "sat"``). The default (2026-12-22, sixth session) runs the effort through a
+    1000 rad/s low-pass and the disturbance observer at 50 rad/s, with the gated composite
+    adaptation (3.0e-3 s, 0.72 V); before it, the observer at 25 rad/s with ``k = 2.0e3`` and no
+    filter; ``observer_bandwidth = 0``, ``command_filter = 0`` with ``k = 3.9e3`` is the paper's
+    law as tuned here (docs/controllers.md, "A command filter for AFSMC: the default of
+    2026-12-22, sixth session", "The default of 2026-12-22" and "The composite gain of
+    2026-12-22").
     """
 
-    k: float = 2.0e3  # switching gain k [N/s^2] (3.9e3 without the observer: docs/controllers.md)
+    k: float = 6.0e3  # switching gain k [N/s^2] (3.9e3 for the paper's law: docs/controllers.md)
     switching: str = 'sat'  # "sat" or "sgn"
     r1: float = 1.8e4  # adaptation gain of theta_f [1/s^2]
     r2: float = 4.3e4  # adaptation gain of theta_g [1/(s^2 V^2)]
@@ -192,7 +194,7 @@ class AFSMCConfig(SlidingModeConfig):
     transfer_time: float = 0.05  # bumpless-transfer blend-out time [s]
     # disturbance observer: an ESO on the measured force estimating d = x'' - f_hat - g_hat u,
     # added to the equivalent control; its three poles at -observer_bandwidth; 0: off
-    observer_bandwidth: float = 25.0  # [rad/s]; 0: off, the paper's law (docs/controllers.md)
+    observer_bandwidth: float = 50.0  # [rad/s]; 0: off, the paper's law (docs/controllers.md)
     # while |s| exceeds observer_restart * adapt_limit (in the reaching phase, where the estimate
     # is not used anyway; >= 1) the observer restarts from the measurement at every update
     # (z1 = y, z2 = y', z3 = 0), so it enters the region without a step's rise in its estimate;
@@ -210,8 +212,9 @@ class AFSMCConfig(SlidingModeConfig):
     # (docs/controllers.md, "The adaptation's effort gate") [V]; inf: never
     adapt_effort_max: float = 1.0
     # first-order low-pass on the effort before the dead-band compensation (the observer and the
-    # adaptation see the filtered effort) [rad/s]; 0: off (docs/controllers.md)
-    command_filter: float = 0.0
+    # adaptation see the filtered effort) [rad/s]; 0: off (docs/controllers.md: it cuts the
+    # valve's movement under noise, which leaves room for the faster observer and larger k)
+    command_filter: float = 1000.0
 
     def validate(self) -> str | None:
         r = first_reason(

@@ -137,9 +137,9 @@ GAINS = {
     'smc_sat': SMCConfig(switching='sat'),
     # the AFSMCConfig defaults (r1, r2, dead_zone) are the cached result of tune_afsmc() (the
     # same Nelder-Mead and cost as pid_tuned, from r1 3e4, r2 1e4, k 5e3, dead zone 20, rounded;
-    # it chose k 3.9e3); the observer (25 rad/s), the gated composite law (3.0e-3 s) and k 2.0e3
-    # were chosen on the grids stated in docs/controllers.md ("The default of 2026-12-22", "The
-    # composite gain of 2026-12-22")
+    # it chose k 3.9e3); the command filter (1000 rad/s), the observer (50 rad/s), k 6.0e3 and the
+    # gated composite law (3.0e-3 s) were chosen on the grids stated in docs/controllers.md ("A
+    # command filter for AFSMC", "The composite gain of 2026-12-22")
     'afsmc': AFSMCConfig(),
     # the ADRCConfig defaults (wc, wo, b0_scale) are the cached result of tune_adrc() (the same
     # Nelder-Mead, budget and cost as pid_tuned, from Gao's rule wo = 5 wc at wc 40 rad/s, rounded)
@@ -156,8 +156,9 @@ GAIN_NOTES = {
     'pid_tuned': 'PI(D) tuned by reproduce_paper --tune-pid: the PIDConfig defaults',
     'smc_sgn': 'SMC, Eq 29, relay switching',
     'smc_sat': 'SMC with sat(s/(phi S)), S = c1 * force_scale',
-    'afsmc': 'adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), disturbance observer '
-             '25 rad/s, gated composite adaptation: the AFSMCConfig defaults',
+    'afsmc': 'adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), command filter 1000 rad/s, '
+             'disturbance observer 50 rad/s, gated composite adaptation: the AFSMCConfig '
+             'defaults',
     'adrc': 'linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig '
             'defaults',
     'adrc_tv': "the same ADRC with a command filter, tuned with its chattering held to SMC sat's "
