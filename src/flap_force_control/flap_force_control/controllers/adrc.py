@@ -187,9 +187,7 @@ class ADRCController(Controller):
         self._transfer_time = c.transfer_time
         self._h = None
         self._l = (0.0, 0.0, 0.0)
-        self._wf = float(c.command_filter)
-        self._h_f = None
-        self._a_f = 1.0
+        self._wf = float(c.command_filter)  # the base class's command filter
         self.reset()
 
     def reset(self) -> None:
@@ -197,7 +195,6 @@ class ADRCController(Controller):
         super().reset()
         self.z1 = self.z2 = self.z3 = None  # ESO state: force [N], rate [N/s], f [N/s^2]
         self._bu = 0.0  # b_0 u of the last applied effort [N/s^2]
-        self._uf = None  # command filter: the last applied effort [V]; None: start from the law
 
     @property
     def gains(self) -> tuple[float, float]:
@@ -218,7 +215,6 @@ class ADRCController(Controller):
         b_in, b_ex = self._b_in, self._b_ex
         if self.z1 is None or self._pending_transfer is not None:
             # start (or take over) from the measurement
-            self._uf = None
             self.z1 = ops.copy(x)
             self.z2 = ops.copy(dx)
             prev = self._pending_transfer
@@ -247,15 +243,7 @@ class ADRCController(Controller):
         u = num / g
         if self._transfer_time > 0.0:
             u = self._blend(u, h)
-        if self._wf > 0.0:
-            if self._uf is not None:
-                if h != self._h_f:
-                    self._h_f = h
-                    self._a_f = 1.0 - math.exp(-self._wf * h)
-                u = self._uf + self._a_f * (u - self._uf)
-        out, u_applied = self._finish(ops, u, e, de, None, self.z3, g)
+        out, u_applied = self._finish(ops, u, e, de, None, self.z3, g)  # with the command filter
         self._bu = ops.where(u_applied >= 0.0, b_in, b_ex) * u_applied
-        if self._wf > 0.0:
-            self._uf = u_applied
         return out
 

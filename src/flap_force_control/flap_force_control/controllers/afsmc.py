@@ -347,10 +347,7 @@ class AFSMCController(SlidingModeController):
             self._tables = self._kernels.pack_tables(self.fuzzy)
         self._wo = float(c.observer_bandwidth)
         self._kc = float(c.composite_gain)
-        self._wf = float(c.command_filter)
-        self._h_f = None
-        self._a_f = 1.0
-        self._h_now = 0.0
+        self._wf = float(c.command_filter)  # the base class's command filter (in _finish)
         self._h_obs = None
         self._l_obs = (0.0, 0.0, 0.0)
         self._xi = np.empty((self._n, self.n_rules))
@@ -364,7 +361,6 @@ class AFSMCController(SlidingModeController):
         super().reset()
         self.z1 = self.z2 = self.z3 = None  # observer: force [N], rate [N/s], d [N/s^2]
         self._acc = 0.0  # f_hat + g_hat u_applied of the last update [N/s^2]
-        self._uf = None  # command filter: the last applied effort [V]; None: start from the law
         self._theta = np.repeat(self._theta0[:, None, :], self._n, axis=1)  # (3, n, m)
         if self.batch is None:
             self._theta_s = self._theta.reshape(3, self.n_rules)  # (3, m) view for the kernels
@@ -414,26 +410,7 @@ class AFSMCController(SlidingModeController):
         """
         return self.z3
 
-    def transfer(self, previous_command, transfer_time: float | None = None) -> None:
-        """As :meth:`Controller.transfer`; the command filter restarts from the take-over."""
-        super().transfer(previous_command, transfer_time)
-        self._uf = None
-
-    def _finish(self, ops, u, e, de, s, fh, gh):
-        if self._wf <= 0.0:
-            return super()._finish(ops, u, e, de, s, fh, gh)
-        if self._uf is not None:
-            h = self._h_now
-            if h != self._h_f:
-                self._h_f = h
-                self._a_f = 1.0 - math.exp(-self._wf * h)
-            u = self._uf + self._a_f * (u - self._uf)
-        out, u_applied = super()._finish(ops, u, e, de, s, fh, gh)
-        self._uf = u_applied
-        return out, u_applied
-
     def _step(self, ops, x, dx, xd, dxd, ddxd, h):
-        self._h_now = h
         if self._wo <= 0.0:
             return super()._step(ops, x, dx, xd, dxd, ddxd, h)
         c = self.config

@@ -177,6 +177,11 @@ class Controller:
         self._offset = 0.0 if self.batch is None else np.zeros(self._n)
         self._offset_elapsed = math.inf
         self._transfer_time = 0.05
+        # command filter (ADRC and AFSMC set its bandwidth from their configurations; 0: off)
+        self._wf = 0.0  # [rad/s]
+        self._h_f = None  # period the coefficient was computed for [s]
+        self._a_f = 1.0  # 1 - exp(-wf h)
+        self._uf = None  # the last applied effort [V]; None: start from the law's
 
     # ----------------------------------------------------------------- helpers
     def _vec(self, v) -> np.ndarray:
@@ -201,10 +206,15 @@ class Controller:
         return dt
 
     def _finish(self, ops, u, e, de, s, fh, gh) -> tuple[ControllerOutput, Any]:
-        """Dead-band compensation, limiting, packing (both modes). Returns (output, applied effort).
+        """Command filter, dead-band compensation, limiting, packing (both modes).
 
-        ``s``, ``fh``, ``gh`` may be None (reported as NaN).
+        Returns (output, applied effort). ``s``, ``fh``, ``gh`` may be None (reported as NaN).
+        With a command filter (``self._wf > 0``) the effort first moves from the last applied
+        effort by ``1 - exp(-wf h)`` towards the law's ``u``; it starts (after :meth:`reset` and
+        :meth:`transfer`) from the law's first effort.
         """
+        if self._wf > 0.0 and self._uf is not None:
+            u = self._uf + self._a_f * (u - self._uf)
         cfg = self.deadband.config
         raw = self.deadband.apply(ops, u)
         u_applied = ops.clip(u, self._u_lo, self._u_hi)
@@ -239,6 +249,8 @@ class Controller:
                 nan if gh is None else gh.copy(),
                 u.copy(),
             )
+        if self._wf > 0.0:
+            self._uf = u_applied
         return out, u_applied
 
     def _blend(self, u_law, dt: float):
@@ -284,12 +296,14 @@ class Controller:
             self._transfer_time = float(transfer_time)
         u_prev = np.clip(self.deadband.inverse(v), self._u_lo, self._u_hi)
         self._pending_transfer = float(u_prev[0]) if self.batch is None else u_prev
+        self._uf = None  # the command filter starts afresh from the take-over
 
     def reset(self) -> None:
         """Return to the initial state (clears any pending transfer)."""
         self._pending_transfer = None
         self._offset = 0.0 if self.batch is None else np.zeros(self._n)
         self._offset_elapsed = math.inf
+        self._uf = None
 
     def update(self, measured, measured_rate, reference, reference_rate, reference_accel, dt):
         """One control period of the law (see the subclass docstring).
@@ -311,6 +325,9 @@ class Controller:
             Floats in scalar mode, arrays of shape (n,) in batch mode.
         """
         h = self._check_dt(dt)
+        if self._wf > 0.0 and h != self._h_f:  # the command filter's coefficient at this period
+            self._h_f = h
+            self._a_f = 1.0 - math.exp(-self._wf * h)
         if self.batch is None:
             return self._step(
                 SCALAR,

@@ -538,17 +538,25 @@ def step_bound(starts: dict, experiment: Experiment = STEP, params: PlantParams 
 
 
 # --------------------------------------------------------------------------- tuning
-def _tuning_cost(law: str, cfg, exps, seed: int, nominal, params: PlantParams) -> float:
-    """Return the tuners' cost: sum of mean|e| over ``exps`` on ``params`` [N] (diverged: 1e6)."""
+def _tuning_cost(law: str, cfg, exps, seed: int, nominal, params: PlantParams,
+                 tv_bounds: dict | None = None) -> float:
+    """Return the tuners' cost: sum of mean|e| over ``exps`` on ``params`` [N] (diverged: 1e6).
+
+    With ``tv_bounds`` (``{experiment name: TV [V/s]}``) each run also adds :func:`tv_penalty`
+    of its chattering TV above that experiment's bound.
+    """
     total = 0.0
-    for exp in exps.values():
+    for name, exp in exps.items():
         try:
             res = run_controller(law, cfg, params, exp, seed=seed, nominal=nominal,
                                  deadband=DEADBAND, rate_filter=RATE_FILTER)
             mae = float(res.mean_abs_error()[0])
+            tv = res.metrics(0).chattering_tv if tv_bounds else 0.0
         except FloatingPointError:  # a diverging trial
-            mae = math.inf
+            mae = tv = math.inf
         total += mae if math.isfinite(mae) else 1e6
+        if tv_bounds:
+            total += tv_penalty(tv, tv_bounds[name])
     return total
 
 
@@ -686,19 +694,8 @@ def tune_adrc(seed: int = 0, quick: bool = False, maxiter: int = 60, progress=No
 
     def cost(z):
         vals = dict(zip(names, (float(v) for v in 10.0 ** np.asarray(z)), strict=True))
-        cfg = base.replace(**vals)
-        if tv_bound:
-            total = 0.0
-            for name, exp in exps.items():
-                try:
-                    m = run_controller('adrc', cfg, params, exp, seed=seed, nominal=nominal,
-                                       deadband=DEADBAND, rate_filter=RATE_FILTER).metrics(0)
-                    mae, tv = m.mean_abs_error, m.chattering_tv
-                except FloatingPointError:  # a diverging trial
-                    mae = tv = math.inf
-                total += (mae if math.isfinite(mae) else 1e6) + tv_penalty(tv, bounds[name])
-        else:
-            total = _tuning_cost('adrc', cfg, exps, seed, nominal, params)
+        total = _tuning_cost('adrc', base.replace(**vals), exps, seed, nominal, params,
+                             tv_bounds=bounds or None)
         calls[0] += 1
         if progress:
             progress(f'tune-adrc {calls[0]}: '
