@@ -74,6 +74,7 @@
       adapt_effort_max: 1.0                   # [V] range 0.0..inf
       composite_effort_max: 0.72              # [V] range 0.0..inf
       command_filter: 1000.0                  # [rad/s] range 0.0..100000.0
+      delay_reference: 0.004                  # [s] range 0.0..inf
     adrc:
       wc: 534.0                               # [rad/s] range 0.1..100000.0
       wo: 444.0                               # [rad/s] range 0.1..1000000.0

@@ -81,6 +81,7 @@ afsmc:  # adaptive fuzzy SMC, corrected laws (Eq 38 with + signs), command filte
   composite_effort_max: 0.72
   adapt_effort_max: 1.0
   command_filter: 1000.0
+  delay_reference: 0.004
 adrc:  # linear ADRC (beyond the paper), tuned by reproduce_paper --tune-adrc: the ADRCConfig defaults
   wc: 534.0
   wo: 444.0

@@ -172,6 +172,10 @@ def groups() -> dict[str, list[ParamSpec]]:
         S('afsmc.command_filter', 'AFSMC first-order low-pass on the effort (the observer and '
           'the adaptation see the filtered effort; less valve movement under noise, less delay '
           'margin); 0: off.', 'rad/s', 0.0, 1e5),
+        S('afsmc.delay_reference', 'AFSMC loop-delay schedule: with the measured sample-to-'
+          'actuation delay D above this, the observer bandwidth is scaled by delay_reference/D '
+          'and r1, r2 by its square (the delay margin: a loop with more delay tolerates less '
+          'bandwidth); inf: off.', 's', 0.0, inf, allow_inf=True),
     ], 'adrc': [
         S('adrc.wc', 'ADRC controller bandwidth (kp = wc^2, kd = 2 wc).', 'rad/s', 0.1, 1e5),
         S('adrc.wo', 'ADRC observer bandwidth (three ESO poles at -wo).', 'rad/s', 0.1, 1e6),

@@ -211,7 +211,9 @@ def simulate(
     delay : float
         Sample-to-command delay [s], >= 0: the command computed from the sample at ``t_k`` is
         applied at ``t_k + delay`` (zero-order hold; ``U_0`` until then). 0: at once, as before.
-        ``command`` records the commands as computed.
+        ``command`` records the commands as computed. A controller with a loop-delay schedule
+        (AFSMC's ``set_loop_delay``) is given ``delay + dt``, what the controller node measures
+        on a regular loop.
 
     Returns
     -------
@@ -236,6 +238,8 @@ def simulate(
     else:
         plant.reset(gap=0.0)
     controller.reset()
+    if hasattr(controller, 'set_loop_delay'):   # AFSMC's loop-delay schedule: D = delay + dt
+        controller.set_loop_delay(delay + dt)
     filt = make_rate_filter(rate_filter, n=None if n == 1 else n)
     steps = int(round(experiment.duration / dt))
     t = np.arange(steps) * dt

@@ -1,8 +1,10 @@
 """Timing statistics of the force loop (ROS-free): sample-to-command latency and command gaps.
 
 :class:`LatencyWindow` is a ring buffer of the last ``size`` latencies with percentiles on demand;
-:class:`LoopStats` counts what the controller node reports on ``/diagnostics`` (``samples_in``,
-``commands_out``, ``late_commands``, ``overruns``, ``max_period_s`` and the ``latency_*_ms`` keys).
+:class:`LoopDelayEstimate` is the running sample-to-actuation delay that AFSMC's loop-delay
+schedule is given; :class:`LoopStats` counts what the controller node reports on ``/diagnostics``
+(``samples_in``, ``commands_out``, ``late_commands``, ``overruns``, ``max_period_s`` and the
+``latency_*_ms`` keys).
 
 Both are built for the hot path: recording costs a few list and attribute stores (no allocation, no
 numpy); the percentiles are computed only when the diagnostics are published (once a second).
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ['LATE_PERIODS', 'OVERRUN_PERIODS', 'LatencyWindow', 'LoopStats']
+__all__ = ['LATE_PERIODS', 'OVERRUN_PERIODS', 'LatencyWindow', 'LoopDelayEstimate', 'LoopStats']
 
 #: A command later than this many nominal periods after the previous one counts as late [-].
 LATE_PERIODS = 1.5
@@ -89,6 +91,64 @@ class LatencyWindow:
     def max(self) -> float:
         """Largest value in the window; NaN when empty."""
         return max(self._buf[:self._n]) if self._n else math.nan
+
+
+class LoopDelayEstimate:
+    r"""Running estimate of a loop's sample-to-actuation delay ``D`` [s].
+
+    Each step that computes a command from a fresh sample adds its latency ``l`` (sample stamp
+    to the command's publication) and the interval ``h`` since the previous sample (by their
+    stamps). The command then waits for the next exchange with the valve and is held until the
+    one after; with irregular intervals the wait of an arbitrary instant is the size-biased
+    interval, so
+
+    .. math::
+
+        D = \bar l + \overline{h^2} / \bar h,
+
+    each mean exponentially weighted over ``tau`` seconds of nominal periods (``D = l + h`` for
+    a regular loop). Inputs above ``cap`` are counted as ``cap``: a gap that long is the
+    supervisor's (a stale sample puts the valve in its safe state), not the loop's delay.
+
+    Parameters
+    ----------
+    period : float
+        Nominal control period [s] (sets the weight ``1 - exp(-period / tau)`` of each step).
+    tau : float
+        Averaging time [s], > 0.
+    cap : float
+        Largest latency or interval counted [s], > 0.
+    """
+
+    __slots__ = ('_w', 'cap', '_l', '_h', '_h2')
+
+    def __init__(self, period: float, tau: float = 0.5, cap: float = 0.05):
+        for name, v in (('period', period), ('tau', tau), ('cap', cap)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be a finite number > 0 [s], got {v!r}')
+        self._w = 1.0 - math.exp(-period / tau)
+        self.cap = float(cap)
+        self._l = self._h = self._h2 = None
+
+    def add(self, latency: float, interval: float) -> None:
+        """Add one step's ``latency`` and sample ``interval`` [s] (NaN or negative: ignored)."""
+        if not (latency >= 0.0 and interval > 0.0):   # False for NaN
+            return
+        lat, h = min(latency, self.cap), min(interval, self.cap)
+        if self._l is None:
+            self._l, self._h, self._h2 = lat, h, h * h
+            return
+        w = self._w
+        self._l += w * (lat - self._l)
+        self._h += w * (h - self._h)
+        self._h2 += w * (h * h - self._h2)
+
+    @property
+    def delay(self) -> float | None:
+        """The estimate ``D`` [s]; None before the first step."""
+        if self._l is None:
+            return None
+        return self._l + self._h2 / self._h
 
 
 class LoopStats:

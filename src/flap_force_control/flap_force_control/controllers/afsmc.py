@@ -91,13 +91,20 @@ Initial parameters: ``theta_f0[l] = f_nom(z_l)`` at the rule centres ``z_l`` (fo
 at ``x = operating_point + e_l``), ``theta_g0 = g_intake`` / ``g_exhaust`` (their mean for a
 single ``g``). Discrete time: forward Euler of the adaptive laws at the control period.
 
-Command filter (``command_filter`` ``w_f`` [rad/s] > 0; 0: off, the default): the effort passes
+Command filter (``command_filter`` ``w_f`` [rad/s] > 0, 1000 by default; 0: off): the effort passes
 a first-order low-pass before the dead-band compensation,
 ``u_k = u_{k-1} + (1 - exp(-w_f h)) (u^*_k - u_{k-1})``, ``u^*`` the law's effort and ``u_{k-1}``
 the previous applied (limited) effort; the observer and the adaptive laws see the filtered,
 applied effort, which is what the plant receives. It starts (and restarts at a take-over) from
 the law's first effort. It lowers the valve's movement under sensor noise (docs/controllers.md,
 "A command filter for AFSMC"); the loop's extra lag costs delay margin.
+
+Loop-delay schedule (``delay_reference`` ``D_ref`` [s], 4 ms by default; inf: off): given the
+loop's sample-to-actuation delay ``D`` (:meth:`AFSMCController.set_loop_delay`; the controller
+node measures it, the offline harness knows it), ``lambda = min(1, D_ref / D)`` scales the
+observer bandwidth by ``lambda`` and ``r_1``, ``r_2`` by ``lambda^2``. The adaptation and the
+observer set the loop's delay margin (docs/controllers.md, "The loop-delay schedule"): without
+the schedule the default rings on a Modbus chain with 2 ms of module latency.
 
 Bumpless take-over: a decaying offset (see :meth:`Controller._blend`); with the disturbance
 observer, through ``z_3`` (above).
@@ -215,6 +222,11 @@ class AFSMCConfig(SlidingModeConfig):
     # adaptation see the filtered effort) [rad/s]; 0: off (docs/controllers.md: it cuts the
     # valve's movement under noise, which leaves room for the faster observer and larger k)
     command_filter: float = 1000.0
+    # loop-delay schedule: with the loop's sample-to-actuation delay D above this (set by
+    # set_loop_delay: the node measures it, the harness knows it), the observer bandwidth is
+    # scaled by D_ref / D and r1, r2 by (D_ref / D)^2 (docs/controllers.md, "The loop-delay
+    # schedule") [s]; inf: off (the gains as configured whatever the delay)
+    delay_reference: float = 4.0e-3
 
     def validate(self) -> str | None:
         r = first_reason(
@@ -243,6 +255,10 @@ class AFSMCConfig(SlidingModeConfig):
             return ('observer_restart must be >= 1 (a factor on adapt_limit: the observer '
                     'restarts only where its estimate is not used; may be inf), got '
                     f'{self.observer_restart!r}')
+        if not (isinstance(self.delay_reference, (int, float))
+                and not isinstance(self.delay_reference, bool) and self.delay_reference > 0):
+            return ('delay_reference must be > 0 [s] (may be inf: off), got '
+                    f'{self.delay_reference!r}')
         for name in ('adapt_effort_max', 'composite_effort_max'):   # effort limits [V]
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
@@ -338,14 +354,16 @@ class AFSMCController(SlidingModeController):
             g0 = max(0.5 * (self.nominal.g_intake + self.nominal.g_exhaust), c.g_min)
             self.theta_g0_intake = self.theta_g0_exhaust = np.full(self.n_rules, g0)
         sign = 1.0 if c.law == 'corrected' else -1.0
-        self._rf = sign * c.r1
-        self._rg = sign * (c.r2 if c.law == 'corrected' else c.r1)
+        self._rf0 = self._rf = sign * c.r1
+        self._rg0 = self._rg = sign * (c.r2 if c.law == 'corrected' else c.r1)
         self._theta0 = np.stack(
             [self.theta_f0, self.theta_g0_intake, self.theta_g0_exhaust]
         )  # (3, m)
         if self._kernels is not None:
             self._tables = self._kernels.pack_tables(self.fuzzy)
-        self._wo = float(c.observer_bandwidth)
+        self._wo0 = self._wo = float(c.observer_bandwidth)
+        self.loop_delay = None   # [s], as last set by set_loop_delay (None: never)
+        self.delay_scale = 1.0   # [-], the schedule's factor on the observer bandwidth
         self._kc = float(c.composite_gain)
         self._wf = float(c.command_filter)  # the base class's command filter (in _finish)
         self._h_obs = None
@@ -364,6 +382,52 @@ class AFSMCController(SlidingModeController):
         self._theta = np.repeat(self._theta0[:, None, :], self._n, axis=1)  # (3, n, m)
         if self.batch is None:
             self._theta_s = self._theta.reshape(3, self.n_rules)  # (3, m) view for the kernels
+
+    def set_loop_delay(self, delay: float) -> float:
+        r"""Schedule the observer and the adaptation on the loop's delay; return the scale.
+
+        With ``D`` the sample-to-actuation delay of the loop [s] (what passes between the
+        instant a force sample is taken and the instant the command computed from it has acted:
+        the computation, the transport and, for a sampled hold, about one sample interval) and
+        ``D_ref = delay_reference``:
+
+        .. math::
+
+            \lambda = \min(1, D_{ref} / D), \qquad
+            w_o \leftarrow \lambda\, w_o, \qquad r_{1,2} \leftarrow \lambda^2 r_{1,2}.
+
+        A loop with more delay tolerates less bandwidth; the observer's bandwidth scales as
+        ``1/D`` and the adaptation gains, whose units are those of a bandwidth squared, as
+        ``1/D^2``. Without delay (``D <= D_ref``) the configured gains act unchanged. The state
+        (observer, learned parameters) is kept; the scaled gains act from the next update.
+
+        Parameters
+        ----------
+        delay : float
+            Loop delay [s], finite and > 0.
+
+        Returns
+        -------
+        float
+            The scale ``lambda`` in (0, 1] now in use.
+
+        Raises
+        ------
+        ValueError
+            For a delay that is not a finite number > 0.
+        """
+        delay = float(delay)
+        if not (math.isfinite(delay) and delay > 0.0):
+            raise ValueError(f'loop delay must be a finite number > 0 [s], got {delay!r}')
+        lam = min(1.0, self.config.delay_reference / delay)
+        self.loop_delay = delay
+        if lam != self.delay_scale:
+            self.delay_scale = lam
+            self._wo = self._wo0 * lam
+            self._rf = self._rf0 * lam * lam
+            self._rg = self._rg0 * lam * lam
+            self._h_obs = None   # the observer's gains are recomputed at the next update
+        return lam
 
     @property
     def theta_f(self) -> np.ndarray:

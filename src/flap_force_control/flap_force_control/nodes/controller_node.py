@@ -21,7 +21,10 @@ Per loop step:
    reference; otherwise the valve gets its safe state (``safe_voltage``, exhaust) and a fault is
    named at ERROR on ``/diagnostics``;
 4. ``valve_command`` and ``controller_state`` are published; the sample-to-command latency (header
-   stamp to command stamp) and the gaps between commands go into the statistics.
+   stamp to command stamp) and the gaps between commands go into the statistics; the running
+   sample-to-actuation delay (:class:`~flap_force_control.latency.LoopDelayEstimate`) is given to
+   AFSMC's loop-delay schedule every 0.1 s (``afsmc.delay_reference``) and reported on
+   ``/diagnostics`` (``loop_delay_ms``, ``delay_scale``).
 
 Gains are parameters (``pid.*``, ``smc.*`` for both SMC variants, ``afsmc.*``, ``valve.*`` for the
 dead-band compensation shared by all four, ``rate_filter.*``, ``nominal.*`` for the model SMC and
@@ -57,7 +60,7 @@ from flap_force_control.controllers import (
     make_rate_filter,
 )
 from flap_force_control.controllers.afsmc import prepare_scalar_kernels
-from flap_force_control.latency import LoopStats
+from flap_force_control.latency import LoopDelayEstimate, LoopStats
 from flap_force_control.supervisor import (
     ENGAGED_MODES,
     Supervisor,
@@ -70,6 +73,8 @@ from flap_force_msgs.msg import ControllerState, ForceSetpoint, ValveCommand
 
 #: Commands the latency percentiles on /diagnostics are taken over [-].
 LATENCY_WINDOW = 2000
+#: How often the law's loop-delay schedule is given the running delay estimate [s].
+DELAY_UPDATE = 0.1
 #: How long ``close()`` waits after the last safe command before the node is destroyed [s].
 CLOSE_LINGER = 0.05
 
@@ -96,6 +101,8 @@ class ControllerNode(Node):
         self._wrong_frame, self._wrong_frame_seen = 0, ''   # force samples not in frame_id
         self.rate_filter = make_rate_filter(c['rate_filter'])
         self.stats = LoopStats(self.period, LATENCY_WINDOW)
+        self.delay_estimate = LoopDelayEstimate(self.period)
+        self._delay_set = -math.inf   # monotonic time the law's schedule was last given it [s]
         self._sample_driven = self.loop.trigger == 'sample'
         self._clock = self.get_clock()
         self._now_ns = time.time_ns   # the stamps' clock (see _pick_clock)
@@ -207,8 +214,18 @@ class ControllerNode(Node):
         else:
             self.get_logger().info(f'parameters changed: {text}')
 
+    def _schedule(self, now: float) -> None:
+        """Give the law's loop-delay schedule (AFSMC) the running delay estimate."""
+        self._delay_set = now
+        delay = self.delay_estimate.delay
+        if delay is not None and delay > 0.0 and hasattr(self.law, 'set_loop_delay'):
+            self.law.set_loop_delay(delay)
+
     def _swap_law(self, c, keep_adaptation, law=None):
         new = self._make_law(c) if law is None else law
+        delay = self.delay_estimate.delay
+        if delay is not None and delay > 0.0 and hasattr(new, 'set_loop_delay'):
+            new.set_loop_delay(delay)   # the new gains act on the loop's delay from the first step
         old = self.law
         if keep_adaptation and new.name == 'afsmc' and old.name == new.name:
             try:  # same rule base: keep what the old one learned
@@ -327,7 +344,14 @@ class ControllerNode(Node):
         cmd.safe_state = not sup.engaged
         cmd.fault = sup.fault
         self.cmd_pub.publish(cmd)
-        self.stats.command(now, None if stamp is None else (t - stamp) * 1e-9)
+        if stamp is None:
+            self.stats.command(now, None)
+        else:
+            latency = (t - stamp) * 1e-9
+            self.stats.command(now, latency)
+            self.delay_estimate.add(latency, dt)
+            if now - self._delay_set >= DELAY_UPDATE:
+                self._schedule(now)
 
         st = self._st   # its header is the command's
         st.reference = sup.reference
@@ -410,6 +434,9 @@ class ControllerNode(Node):
             'trigger': self.loop.trigger, 'command_V': self.last_command,
             'fault_count': sup.fault_count, 'contact_losses': sup.contact_losses,
             'loops': self.loop_count, **self.stats.report(),
+            'loop_delay_ms': math.nan if self.delay_estimate.delay is None
+            else 1e3 * self.delay_estimate.delay,
+            'delay_scale': getattr(self.law, 'delay_scale', 1.0),
             'stale_stamps': counts['stale_stamp'], 'bad_stamps': counts['bad_stamp'],
             'dt_clamped': counts['dt_clamped'], 'clock_steps': counts['clock_steps'],
             'stamp_fault': sup.stamp_detail,
