@@ -1,4 +1,4 @@
-"""Timing statistics of the force loop: the latency ring buffer and the command counters."""
+"""Timing statistics of the force loop: latency window, command counters, loop-delay estimate."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from flap_force_control.latency import LatencyWindow, LoopStats
+from flap_force_control.latency import LatencyWindow, LoopDelayEstimate, LoopStats
 
 
 def test_percentiles_match_numpy_and_the_window_slides():
@@ -61,6 +61,44 @@ def test_loop_stats_count_late_commands_and_overruns_and_report():
     assert empty['commands_out'] == 0 and math.isnan(empty['latency_p99_ms'])
     with pytest.raises(ValueError, match='period'):
         LoopStats(0.0)
+
+
+@pytest.mark.parametrize('latency, interval', [(1.2e-3, 2e-3), (3e-3, 4e-3), (0.3e-3, 1e-3)])
+def test_delay_estimate_of_a_regular_loop_is_latency_plus_interval(latency, interval):
+    est = LoopDelayEstimate(period=interval)
+    assert est.delay is None
+    est.add(latency, interval)
+    assert est.delay == pytest.approx(latency + interval, rel=1e-12)   # the first step sets it
+    for _ in range(100):
+        est.add(latency, interval)
+    assert est.delay == pytest.approx(latency + interval, rel=1e-12)
+
+
+def test_delay_estimate_weighs_irregular_intervals_by_their_length():
+    """Alternating 1 and 5 ms: mean 3 ms, but an instant falls in a 5 ms gap 5/6 of the time."""
+    est = LoopDelayEstimate(period=2e-3, tau=0.5)
+    for k in range(20000):
+        est.add(1e-3, 1e-3 if k % 2 else 5e-3)
+    assert est.delay == pytest.approx(1e-3 + (1e-6 + 25e-6) / 6e-3, rel=2e-3)   # 1 + 4.33 ms
+
+
+def test_delay_estimate_follows_a_change_within_its_averaging_time_and_caps_gaps():
+    est = LoopDelayEstimate(period=2e-3, tau=0.5, cap=0.05)
+    for _ in range(1000):
+        est.add(1e-3, 2e-3)
+    for _ in range(250):   # 0.5 s of a slower module: 1 - 1/e of the way
+        est.add(4e-3, 2e-3)
+    assert est.delay == pytest.approx(3e-3 + 3e-3 * (1 - math.exp(-1.0)), rel=1e-3)
+    before = est.delay
+    est.add(10.0, 10.0)   # one stall: counted as 50 ms, not 10 s
+    assert before < est.delay < 0.02   # uncapped, the 10 s interval alone would give about 9.5 s
+    for bad in ((math.nan, 2e-3), (1e-3, math.nan), (-1e-3, 2e-3), (1e-3, 0.0)):
+        d = est.delay
+        est.add(*bad)
+        assert est.delay == d   # ignored
+    for kw in ({'period': 0.0}, {'period': 1e-3, 'tau': -1.0}, {'period': 1e-3, 'cap': math.inf}):
+        with pytest.raises(ValueError, match='must be a finite number > 0'):
+            LoopDelayEstimate(**kw)
 
 
 def test_recording_is_cheap():
