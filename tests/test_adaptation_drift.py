@@ -10,6 +10,8 @@ the whole suite on 2 cores live). docs/controllers.md.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -39,7 +41,13 @@ def test_default_law_holds_its_parameters_and_its_error_on_a_long_hold(dt, delay
 
 
 def test_without_the_leak_the_same_hold_drifts():
-    """The evidence that sigma holds it: with sigma 0 the 400 Hz hold drifts and oscillates."""
-    g1, g_end, e_last = _hold(AFSMCConfig(sigma=0.0), 2.6e-3, 2.6e-3, 40.0)
+    """The evidence that sigma holds it: with sigma 0 the 400 Hz hold drifts and oscillates.
+
+    With the gains as configured (the loop-delay schedule off): the harness's ``D`` is 5.2 ms
+    here, so the schedule would scale r1 and r2 by 0.59 and slow the drift (measured: g_hat
+    259e3 -> 157e3 N/(s^2 V) in 40 s, 0.61x, instead of below 0.6x).
+    """
+    g1, g_end, e_last = _hold(AFSMCConfig(sigma=0.0, delay_reference=math.inf), 2.6e-3, 2.6e-3,
+                              40.0)
     assert g_end < 0.6 * g1
     assert e_last > 1.0
