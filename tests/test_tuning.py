@@ -73,6 +73,9 @@ def test_bad_sample_counts_are_refused(samples):
 @pytest.mark.parametrize('changes, match', [
     ({'samples': 0}, 'samples'), ({'seed': -1}, 'seed'), ({'quantile': 1.5}, 'quantile'),
     ({'quantile': 0.0}, 'quantile'), ({'model': 'fitted'}, 'model'), ({'maxfev': 0}, 'maxfev'),
+    ({'rate': 0.0}, 'rate must be a number in'), ({'rate': 1e5}, 'rate'),
+    ({'rate': math.nan}, 'rate'), ({'delay': -1e-3}, 'delay must be a number in'),
+    ({'delay': 1.0}, 'delay'), ({'delay': math.inf}, 'delay'),
 ])
 def test_bad_tune_options_are_refused(changes, match):
     with pytest.raises(ValueError, match=match):
@@ -287,6 +290,24 @@ def test_quantile_cost_is_the_quantile_of_the_per_plant_costs():
     assert res.cost_after <= res.cost_before
 
 
+def test_the_cost_runs_at_the_cells_rate_and_delay():
+    """The cost's runs at 500 Hz with an 8 ms delay.
+
+    The tuned PI rings there (14.3 N on a 40 N hold offline when written; the quick cost 3.97 ->
+    39.2 N), so its cost rises several-fold; AFSMC's loop-delay schedule is given the delay and
+    costs less than without it (3.89 against 5.57 N).
+    """
+    plants = [PlantParams()]
+    kw = dict(quick=True)
+    pid0 = tn.evaluate('pid', PIDConfig(), plants, **kw)['total'][0]
+    pid8 = tn.evaluate('pid', PIDConfig(), plants, dt=2e-3, delay=8e-3, **kw)['total'][0]
+    afsmc8 = tn.evaluate('afsmc', AFSMCConfig(), plants, dt=2e-3, delay=8e-3, **kw)['total'][0]
+    off8 = tn.evaluate('afsmc', AFSMCConfig(delay_reference=math.inf), plants, dt=2e-3,
+                       delay=8e-3, **kw)['total'][0]
+    assert pid8 > 3.0 * pid0, (pid0, pid8)
+    assert afsmc8 < off8, (afsmc8, off8)
+
+
 # --------------------------------------------------------------------------- CLI
 def _cli(*args, cwd=None):
     return subprocess.run([sys.executable, '-m', 'flap_force_control.tools.tune_gains', *args],
@@ -306,8 +327,27 @@ def test_cli_writes_a_gains_file_and_a_record(tmp_path):
     data = json.loads(rec.read_text())
     assert data['samples'] == 3 and data['seed'] == 2 and data['evaluations'] == 5
     assert data['cost_after'] <= data['cost_before']
+    assert data['rate'] == 1000.0 and data['delay'] == 0.0
     for k, v in data['gains_after'].items():
         np.testing.assert_allclose(getattr(back['law'], k), v, rtol=1e-12)
+
+
+def test_cli_tunes_at_the_cells_rate_and_delay(tmp_path):
+    plant = _write_plant(tmp_path / 'plant.yaml', PlantParams())
+    out, rec = tmp_path / 'gains.yaml', tmp_path / 'tune.json'
+    common = ('--plant', str(plant), '--controller', 'pid', '--quick', '--samples', '1',
+              '--maxfev', '2')
+    proc = _cli(*common, '--out', str(out), '--json', str(rec), '--rate', '500', '--delay',
+                '0.004')
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert 'at 500 Hz with 4 ms delay' in proc.stderr
+    assert '500 Hz, 4 ms delay' in out.read_text()
+    data = json.loads(rec.read_text())
+    assert data['rate'] == 500.0 and data['delay'] == 0.004
+    plain = tmp_path / 'plain.json'
+    assert _cli(*common, '--out', str(tmp_path / 'p.yaml'), '--json', str(plain)).returncode == 0
+    # the same gains cost more on the slower, later loop
+    assert data['cost_before'] > json.loads(plain.read_text())['cost_before']
 
 
 @pytest.mark.parametrize('args, match', [
@@ -316,6 +356,8 @@ def test_cli_writes_a_gains_file_and_a_record(tmp_path):
     (['--plant', 'BAD'], 'plant.yaml:2: valve_tau must be > 0'),
     (['--report', 'MISSING'], 'cannot read the report'),
     (['--samples', '0'], '--samples must be >= 1'),
+    (['--delay', '-0.001'], 'delay must be a number in'),
+    (['--rate', '0'], 'rate must be a number in'),
 ])
 def test_cli_user_errors_are_one_line_exit_2(tmp_path, args, match):
     good = _write_plant(tmp_path / 'good.yaml', PlantParams())

@@ -448,6 +448,13 @@ class TuneConfig(ConfigMixin):
     chattering_weight : float
         Weight of the valve command's total variation in the cost [N per V/s] (:func:`evaluate`);
         0: none, as reproduce_paper's tuning.
+    rate : float
+        Control rate of the cost's runs [Hz], 10-5000: the rate at which samples reach the cell's
+        controller (``sample_rate`` on ``daq_bridge: timing``); 1000 as reproduce_paper.
+    delay : float
+        Sample-to-command delay of the cost's runs [s], 0-0.1: the cell's ``latency_p50_ms`` on
+        ``controller: force loop`` (in seconds); AFSMC's loop-delay schedule then sees
+        ``delay + 1 / rate``, about the ``loop_delay_ms`` the node reports. 0: none.
     """
 
     samples: int = 16
@@ -461,8 +468,15 @@ class TuneConfig(ConfigMixin):
     path_file: str = ''
     path_candidates: int = 3
     chattering_weight: float = 0.0
+    rate: float = 1000.0
+    delay: float = 0.0
 
     def validate(self) -> str | None:
+        for name, lo, hi, unit in (('rate', 10.0, 5000.0, 'Hz'), ('delay', 0.0, 0.1, 's')):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi) \
+                    or (name == 'rate' and v <= 0):
+                return f'{name} must be a number in [{lo:g}, {hi:g}] [{unit}], got {v!r}'
         w = self.chattering_weight
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0.0 <= w < math.inf):
             return f'chattering_weight must be a finite number >= 0 [N per V/s], got {w!r}'
@@ -500,11 +514,15 @@ def experiments(quick: bool = False) -> dict[str, Experiment]:
 
 def evaluate(law: str, config, plants: Sequence[PlantParams], *, seed: int = 0,
              nominal: NominalModel | None = None, deadband: DeadbandConfig | None = None,
-             quick: bool = False, chattering_weight: float = 0.0) -> dict[str, np.ndarray]:
+             quick: bool = False, chattering_weight: float = 0.0, dt: float = 1e-3,
+             delay: float = 0.0) -> dict[str, np.ndarray]:
     """Mean |e| of each experiment on each plant of the set [N].
 
     Parameters
     ----------
+    dt, delay : float
+        Control period and sample-to-command delay [s] of the runs
+        (:func:`~flap_force_control.harness.simulate`); 1 ms and none by default.
     chattering_weight : float
         Weight [N per V/s] of the valve command's total variation per second
         (:mod:`flap_force_control.metrics`' ``chattering_tv``) added to each experiment's cost;
@@ -526,7 +544,7 @@ def evaluate(law: str, config, plants: Sequence[PlantParams], *, seed: int = 0,
             with np.errstate(all='ignore'):
                 res = run_controller(law, config, list(plants) if len(plants) > 1 else plants[0],
                                      exp, seed=seed, nominal=nominal, deadband=deadband,
-                                     rate_filter=RateFilterConfig())
+                                     rate_filter=RateFilterConfig(), dt=dt, delay=delay)
                 e = res.mean_abs_error()
                 span = res.t[-1] - res.t[0]
                 c = np.sum(np.abs(np.diff(res.command, axis=0)), axis=0) / span
@@ -623,6 +641,7 @@ class TuneResult:
             'nominal': None if self.nominal is None else self.nominal.to_dict(),
             'deadband': None if self.deadband is None else self.deadband.to_dict(),
             'chattering_weight': cfg.chattering_weight,
+            'rate': cfg.rate, 'delay': cfg.delay,
             'per_plant_before': _listed(self.per_plant_before),
             'per_plant_after': _listed(self.per_plant_after),
             'uncertainties': [{'name': u.name, 'fields': list(u.fields),
@@ -681,7 +700,8 @@ def tune(law: str, plant: PlantParams, uncertainties: Sequence[Uncertainty] | No
     t0 = time.perf_counter()
     plants, factors = draw_plants(plant, uncs, cfg.samples, cfg.seed)
     base = default_gains(law)
-    kw = dict(seed=cfg.seed, quick=cfg.quick, chattering_weight=cfg.chattering_weight)
+    kw = dict(seed=cfg.seed, quick=cfg.quick, chattering_weight=cfg.chattering_weight,
+              dt=1.0 / cfg.rate, delay=cfg.delay)
 
     def say(msg):
         if progress:

@@ -2,7 +2,7 @@
 
     tune_gains --plant plant.yaml [--report report.json] --controller afsmc --out gains.yaml
                [--json tune.json] [--samples N] [--seed S] [--quantile Q] [--model auto]
-               [--maxiter N] [--maxfev N] [--quick]
+               [--rate HZ] [--delay S] [--maxiter N] [--maxfev N] [--quick]
 
 ``--plant`` is a ``plant_sim`` ``params_file`` (PlantParams with its ``contact:`` mapping, SI units;
 ``identify_plant`` writes one). The Monte Carlo set, the cost and the search are those of
@@ -10,7 +10,9 @@
 uncertainties of ``--report``'s ``parameters``, else 10 % on each group of
 :data:`~flap_force_control.tuning.DEFAULT_GROUPS`), cost mean |e| of the step plus mean |e| of the
 sine per plant, mean over the set (``--quantile``: that quantile), Nelder-Mead with
-reproduce_paper's effort. It prints the cost of the shipped defaults and of the result, and writes
+reproduce_paper's effort; the runs at ``--rate`` with a sample-to-command ``--delay`` (the cell's
+timing from ``/diagnostics``; 1 kHz and none by default; the path check runs at 1 kHz without
+delay). It prints the cost of the shipped defaults and of the result, and writes
 the gains as a controller parameter file::
 
     ros2 run flap_force_control controller --ros-args --params-file gains.yaml
@@ -70,6 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--chattering-weight', type=float, default=0.0, metavar='W',
                    help='add W N per V/s of valve-command total variation to the cost (default 0, '
                         "as reproduce_paper's tuning: tracking only)")
+    p.add_argument('--rate', type=float, default=1000.0, metavar='HZ',
+                   help="control rate of the cost's runs: the rate at which samples reach the "
+                        "cell's controller (sample_rate on 'daq_bridge: timing'; default 1000)")
+    p.add_argument('--delay', type=float, default=0.0, metavar='S',
+                   help="sample-to-command delay of the cost's runs [s]: the cell's "
+                        "latency_p50_ms on 'controller: force loop' in seconds (default 0); with "
+                        "it AFSMC's loop-delay schedule sees about the cell's loop_delay_ms")
     p.add_argument('--model', choices=MODELS, default='auto',
                    help="the controllers' model (nominal.*, valve dead band): plant = the plant "
                         "file's, default = the node's defaults, auto = whichever gives the "
@@ -125,7 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                             quantile=args.quantile, model=args.model, maxiter=args.maxiter,
                             maxfev=args.maxfev, quick=args.quick,
                             path_check=not args.no_path_check, path_file=args.path,
-                            chattering_weight=args.chattering_weight)
+                            chattering_weight=args.chattering_weight, rate=args.rate,
+                            delay=args.delay)
         if args.path:
             from flap_force_control.path import PolishPath
             PolishPath.from_csv(args.path)  # refused here with file and line, not after tuning
@@ -139,12 +149,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     _eprint(f'tune_gains: {args.controller} on {args.plant}; {cfg.samples} plants '
             f'(uncertainty: {"report " + args.report if args.report else "default 10 %"}), '
-            f'cost {cfg.aggregate} of mean|e| step + sine, seed {cfg.seed}')
+            f'cost {cfg.aggregate} of mean|e| step + sine at {cfg.rate:g} Hz with '
+            f'{1e3 * cfg.delay:g} ms delay, seed {cfg.seed}')
     res = tn.tune(args.controller, plant, uncs, cfg, progress=_eprint)
     header = (f'Gains of the {args.controller} controller tuned by tune_gains on {args.plant}\n'
               f'({datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M UTC}; '
-              f'{cfg.samples} plants, seed {cfg.seed}, cost = {cfg.aggregate} of mean|e| '
-              f'step + sine: defaults {res.cost_before:.4f} N, tuned {res.cost_after:.4f} N'
+              f'{cfg.samples} plants, seed {cfg.seed}, {cfg.rate:g} Hz, {1e3 * cfg.delay:g} ms '
+              f'delay, cost = {cfg.aggregate} of mean|e| step + sine: defaults '
+              f'{res.cost_before:.4f} N, tuned {res.cost_after:.4f} N'
               f'{"" if res.improved else ", the defaults kept"}).\n'
               'ros2 run flap_force_control controller --ros-args --params-file THIS_FILE\n'
               'model: ' + ("the plant file's state form at 60 N and dead band (nominal.*, "
