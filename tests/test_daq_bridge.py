@@ -224,13 +224,17 @@ def test_closed_loop_through_bridge_and_virtual_io_survives_a_module_restart(ros
                 assert procs[name].returncode == 0, f'{name}: {out[-2000:]}'
 
 
-def test_a_slow_module_is_held_by_the_loop_delay_schedule(ros_context, domain_id):
+@pytest.mark.parametrize('schedule', ['on', 'off'])
+def test_a_slow_module_is_held_by_the_loop_delay_schedule(ros_context, domain_id, schedule):
     """3 ms module latency with +-1 ms jitter: the loop measures its delay and holds 40 N.
 
     Measured when written (io_process true, SCHED_FIFO 50, 500 Hz): at 3 ms latency and +-0.2 ms
     jitter the controller reported a loop delay of 7.2 ms, scale 0.55, and held 0.14-0.16 N mean
     |e| per 2 s window; with ``afsmc.delay_reference:=1.0`` (the schedule off) the same chain rang
-    at 3.4-4.3 N (max 11-18 N) without a fault. The bound of 1 N tells the two apart.
+    at 3.4-4.3 N (max 11-18 N) without a fault. The bound of 1 N tells the two apart. ``off``:
+    that ringing loop trips no fault, so the controller must name it on ``/diagnostics`` (WARN,
+    ``ringing``); ``on``: it must not (this test with the schedule off, before the detector:
+    2.19 N mean |e|).
     """
     from rclpy.executors import SingleThreadedExecutor
 
@@ -243,14 +247,28 @@ def test_a_slow_module_is_held_by_the_loop_delay_schedule(ros_context, domain_id
                                     ['--ros-args', '-p', f'port:={port}', '-p', 'rate:=500.0',
                                      *rt]),
              'controller': rh.start('flap_force_control', 'controller', domain_id,
-                                    ['--ros-args', '-p', 'rate:=500.0', *rt])}
+                                    ['--ros-args', '-p', 'rate:=500.0', *rt] + (
+                                        ['-p', 'afsmc.delay_reference:=1.0']
+                                        if schedule == 'off' else []))}
     obs = Observer(ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(obs.node)
+
+    def status():
+        return obs.diag['controller: force loop']
     try:
         assert rh.spin_until(ex, lambda: len(obs.force) > 50, 30.0), 'no force from the bridge'
         obs.setpoint(40.0)
         assert rh.spin_until(ex, lambda: _mode(obs) == 'track', 30.0), obs.diag
+        if schedule == 'off':   # it rings, and says so
+            assert rh.spin_until(ex, lambda: status()[2].get('ringing') == 'True', 15.0), status()
+            level, message, values = status()
+            print(f'schedule off: {message}; mean |e| of the last 500 samples '
+                  f'{np.mean([abs(f - 40.0) for _, f in obs.force[-500:]]):.2f} N')
+            assert level[0] >= 1 and 'ringing' in message, status()
+            assert float(values['ringing_rms_N']) > 1.0 and float(values['ringing_hz']) > 1.0
+            assert float(values['delay_scale']) == 1.0
+            return
         assert rh.spin_until(ex, lambda: len(obs.force) > 100 and np.mean(
             [abs(f - 40.0) for _, f in obs.force[-100:]]) < 2.0, 15.0), 'the loop did not settle'
         rh.spin_until(ex, lambda: False, 1.0)   # the delay estimate averages over 0.5 s
@@ -260,6 +278,7 @@ def test_a_slow_module_is_held_by_the_loop_delay_schedule(ros_context, domain_id
         # the chain's delay: more than the module's latency plus a sample interval (>= 2 ms)
         assert float(loop['loop_delay_ms']) > 5.0, loop
         assert 0.0 < float(loop['delay_scale']) < 1.0, loop
+        assert loop['ringing'] == 'False' and float(loop['ringing_rms_N']) < 1.0, loop
     finally:
         ex.shutdown()
         obs.node.destroy_node()

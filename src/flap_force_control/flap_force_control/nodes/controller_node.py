@@ -24,7 +24,9 @@ Per loop step:
    stamp to command stamp) and the gaps between commands go into the statistics; the running
    sample-to-actuation delay (:class:`~flap_force_control.latency.LoopDelayEstimate`) is given to
    AFSMC's loop-delay schedule every 0.1 s (``afsmc.delay_reference``) and reported on
-   ``/diagnostics`` (``loop_delay_ms``, ``delay_scale``).
+   ``/diagnostics`` (``loop_delay_ms``, ``delay_scale``); while tracking, a
+   :class:`~flap_force_control.ringing.RingingDetector` judges each second at a steady setpoint
+   and a ringing loop is named at WARN (``ringing``, ``ringing_rms_N``, ``ringing_hz``).
 
 Gains are parameters (``pid.*``, ``smc.*`` for both SMC variants, ``afsmc.*``, ``valve.*`` for the
 dead-band compensation shared by all four, ``rate_filter.*``, ``nominal.*`` for the model SMC and
@@ -61,6 +63,7 @@ from flap_force_control.controllers import (
 )
 from flap_force_control.controllers.afsmc import prepare_scalar_kernels
 from flap_force_control.latency import LoopDelayEstimate, LoopStats
+from flap_force_control.ringing import RingingDetector
 from flap_force_control.supervisor import (
     ENGAGED_MODES,
     Supervisor,
@@ -102,6 +105,7 @@ class ControllerNode(Node):
         self.rate_filter = make_rate_filter(c['rate_filter'])
         self.stats = LoopStats(self.period, LATENCY_WINDOW)
         self.delay_estimate = LoopDelayEstimate(self.period)
+        self.ringing = RingingDetector()   # an oscillation at a steady setpoint, named (WARN)
         self._delay_set = -math.inf   # monotonic time the law's schedule was last given it [s]
         self._sample_driven = self.loop.trigger == 'sample'
         self._clock = self.get_clock()
@@ -330,6 +334,13 @@ class ControllerNode(Node):
         sup, out, command, limited = step
         if sup.fault != self.last_fault:
             self._diag_due = True
+        if sup.mode == 'track' and force is not None:
+            was = self.ringing.ringing
+            self.ringing.add(now, sup.reference, force)
+            if self.ringing.ringing != was:
+                self._diag_due = True
+        elif self.ringing.collecting:   # out of tracking: a window starts afresh
+            self.ringing.restart()
         self.last_command = command
         self.last_output = out
         self.last_mode = sup.mode
@@ -428,6 +439,11 @@ class ControllerNode(Node):
         if self.scheduling.refused:
             level = max(level, rc.WARN)
             message += f'; rt_priority {self.scheduling.requested} refused'
+        ring = self.ringing
+        if ring.ringing:
+            level = max(level, rc.WARN)
+            message += (f'; ringing: {ring.rms:.2f} N RMS at {ring.frequency:.0f} Hz at a steady '
+                        'setpoint (loop_delay_ms, afsmc.delay_reference; lower the adaptation)')
         counts = sup.stamp_counts
         values = {
             'mode': sup.mode, 'fault': sup.fault, 'controller_type': self.loop.controller_type,
@@ -437,6 +453,7 @@ class ControllerNode(Node):
             'loop_delay_ms': math.nan if self.delay_estimate.delay is None
             else 1e3 * self.delay_estimate.delay,
             'delay_scale': getattr(self.law, 'delay_scale', 1.0),
+            'ringing': ring.ringing, 'ringing_rms_N': ring.rms, 'ringing_hz': ring.frequency,
             'stale_stamps': counts['stale_stamp'], 'bad_stamps': counts['bad_stamp'],
             'dt_clamped': counts['dt_clamped'], 'clock_steps': counts['clock_steps'],
             'stamp_fault': sup.stamp_detail,
