@@ -38,16 +38,25 @@ def test_a_good_hold_or_an_offset_is_not_ringing(label, reference, error):
     assert det.rms < 0.5
 
 
-def test_a_moving_setpoint_is_not_judged_and_keeps_the_verdict():
+def test_a_moving_setpoint_is_not_judged_and_clears_the_verdict():
     det = RingingDetector()
     _feed(det, 3.0, 500.0, lambda t: 40.0, lambda t: 3.0 * math.sin(2 * math.pi * 20 * t))
     assert det.ringing and det.windows == 1
-    # a sine setpoint with a large tracking error: not judged (the path's job is the metrics')
-    _feed(det, 3.0, 500.0, lambda t: 70.0 + 60.0 * math.sin(math.pi * t),
-          lambda t: 2.0 * math.sin(2 * math.pi * 5 * t))
-    assert det.windows == 1 and det.ringing
-    # then a calm hold replaces the verdict
+    rms = det.rms
+    # a sine setpoint with a large tracking error: not judged (the path's job is the metrics'),
+    # and no claim either way: the verdict is cleared, the last judged figures kept
+    det2 = RingingDetector()
+    for k in range(int(3.0 * 500)):
+        t = k / 500.0
+        det2.add(t, 40.0, 40.0 + 3.0 * math.sin(2 * math.pi * 20 * t))
+    for k in range(int(3.0 * 500), int(6.0 * 500)):
+        t = k / 500.0
+        r = 70.0 + 60.0 * math.sin(math.pi * t)
+        det2.add(t, r, r + 2.0 * math.sin(2 * math.pi * 5 * t))
+    assert det2.windows == 2 and not det2.ringing and det2.rms > 1.0
+    # leaving tracking clears it too; a calm hold then judges afresh
     det.restart()
+    assert not det.ringing and det.rms == rms
     _feed(det, 3.0, 500.0, lambda t: 40.0, lambda t: 0.0)
     assert not det.ringing and det.windows == 2
 

@@ -17,8 +17,9 @@ judged): with ``e = y - r`` and ``\bar e`` its mean over the window,
 
 and the loop is ringing while ``rms > threshold``. The mean is removed, so a steady offset (a
 force ceiling, a wrong tare) is not ringing; a window whose reference moves (a path, a sine, a
-ramp), and the window after it, are not judged and leave the last verdict as it was until a steady
-window replaces it. A ringing loop is so named from two windows after it starts.
+ramp), and the window after it, are not judged and clear the verdict (nothing is claimed where
+nothing was judged), as does leaving tracking (:meth:`RingingDetector.restart`). A ringing loop is
+so named from two windows after it starts, for as long as it rings at a steady setpoint.
 Sensor noise of 0.1 N RMS and normal tracking at a hold (0.1-0.3 N) stay far below the default
 threshold of 1 N; the chain's ringing without the loop-delay schedule was 2-9 N mean |e|.
 """
@@ -46,9 +47,9 @@ class RingingDetector:
     Attributes
     ----------
     ringing : bool
-        The verdict of the last judged window.
+        The verdict of the last window: False where it was not judged.
     rms : float
-        Its error RMS about the mean [N] (NaN before the first judged window).
+        The last judged window's error RMS about the mean [N] (NaN before the first).
     frequency : float
         Its error's sign-change frequency [Hz] (NaN before the first judged window).
     windows : int
@@ -83,9 +84,10 @@ class RingingDetector:
         return self._t0 is not None
 
     def restart(self) -> None:
-        """Drop the window in progress and the one before (the verdict is kept)."""
+        """Drop the window in progress and the one before, and clear the verdict."""
         self._new_window()
         self._prev = None   # (r_lo, r_hi) of the window before, or None
+        self.ringing = False
 
     def _new_window(self) -> None:
         self._t0 = None
@@ -113,9 +115,9 @@ class RingingDetector:
 
     def _judge(self) -> None:
         e = self._e
-        if len(e) < self.min_samples or self._prev is None:
-            return
-        if max(self._r_hi, self._prev[1]) - min(self._r_lo, self._prev[0]) > self.steady_band:
+        if len(e) < self.min_samples or self._prev is None or max(
+                self._r_hi, self._prev[1]) - min(self._r_lo, self._prev[0]) > self.steady_band:
+            self.ringing = False   # not judged: nothing claimed
             return
         mean = sum(e) / len(e)
         d = [x - mean for x in e]
