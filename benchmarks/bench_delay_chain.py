@@ -82,13 +82,8 @@ def main(argv=None) -> int:
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, rc.DIAGNOSTICS_QOS)
     pub = node.create_publisher(ForceSetpoint, 'force_setpoint', rc.SETPOINT_QOS)
 
-    def spin(seconds, until=None):
-        t_end = time.monotonic() + seconds
-        while time.monotonic() < t_end:
-            if until is not None and until():
-                return True
-            ex.spin_once(timeout_sec=0.01)
-        return until() if until else True
+    def spin(seconds, until=lambda: False):   # until a predicate, or the whole time
+        return rh.spin_until(ex, until, seconds)
 
     def loop(key, default='nan'):
         return float(diag.get('controller: force loop', {}).get(key, default))
@@ -111,10 +106,7 @@ def main(argv=None) -> int:
             client = AsyncParameterClient(node, 'virtual_io')
             client.wait_for_services(timeout_sec=20.0)
             spin(20.0, lambda: len(force) > 20)
-            sp = ForceSetpoint()
-            sp.force = 40.0
-            sp.curvature_radius = math.inf
-            pub.publish(sp)
+            pub.publish(rh.flat_setpoint(node, 40.0))
             spin(20.0, lambda: diag.get('controller: force loop', {}).get('mode') == 'track')
             spin(2.0)
             for lat in args.latencies:

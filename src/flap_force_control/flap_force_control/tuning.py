@@ -474,8 +474,7 @@ class TuneConfig(ConfigMixin):
     def validate(self) -> str | None:
         for name, lo, hi, unit in (('rate', 10.0, 5000.0, 'Hz'), ('delay', 0.0, 0.1, 's')):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi) \
-                    or (name == 'rate' and v <= 0):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
                 return f'{name} must be a number in [{lo:g}, {hi:g}] [{unit}], got {v!r}'
         w = self.chattering_weight
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0.0 <= w < math.inf):

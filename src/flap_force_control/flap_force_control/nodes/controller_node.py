@@ -218,18 +218,15 @@ class ControllerNode(Node):
         else:
             self.get_logger().info(f'parameters changed: {text}')
 
-    def _schedule(self, now: float) -> None:
-        """Give the law's loop-delay schedule (AFSMC) the running delay estimate."""
-        self._delay_set = now
+    def _give_delay(self, law) -> None:
+        """Give ``law``'s loop-delay schedule (AFSMC; others have none) the running estimate."""
         delay = self.delay_estimate.delay
-        if delay is not None and delay > 0.0 and hasattr(self.law, 'set_loop_delay'):
-            self.law.set_loop_delay(delay)
+        if delay is not None and delay > 0.0 and hasattr(law, 'set_loop_delay'):
+            law.set_loop_delay(delay)
 
     def _swap_law(self, c, keep_adaptation, law=None):
         new = self._make_law(c) if law is None else law
-        delay = self.delay_estimate.delay
-        if delay is not None and delay > 0.0 and hasattr(new, 'set_loop_delay'):
-            new.set_loop_delay(delay)   # the new gains act on the loop's delay from the first step
+        self._give_delay(new)   # the new gains act on the loop's delay from the first step
         old = self.law
         if keep_adaptation and new.name == 'afsmc' and old.name == new.name:
             try:  # same rule base: keep what the old one learned
@@ -362,7 +359,8 @@ class ControllerNode(Node):
             self.stats.command(now, latency)
             self.delay_estimate.add(latency, dt)
             if now - self._delay_set >= DELAY_UPDATE:
-                self._schedule(now)
+                self._delay_set = now
+                self._give_delay(self.law)
 
         st = self._st   # its header is the command's
         st.reference = sup.reference
@@ -439,7 +437,7 @@ class ControllerNode(Node):
         if self.scheduling.refused:
             level = max(level, rc.WARN)
             message += f'; rt_priority {self.scheduling.requested} refused'
-        ring = self.ringing
+        ring, delay = self.ringing, self.delay_estimate.delay
         if ring.ringing:
             level = max(level, rc.WARN)
             message += (f'; ringing: {ring.rms:.2f} N RMS at {ring.frequency:.0f} Hz at a steady '
@@ -450,8 +448,7 @@ class ControllerNode(Node):
             'trigger': self.loop.trigger, 'command_V': self.last_command,
             'fault_count': sup.fault_count, 'contact_losses': sup.contact_losses,
             'loops': self.loop_count, **self.stats.report(),
-            'loop_delay_ms': math.nan if self.delay_estimate.delay is None
-            else 1e3 * self.delay_estimate.delay,
+            'loop_delay_ms': math.nan if delay is None else 1e3 * delay,
             'delay_scale': getattr(self.law, 'delay_scale', 1.0),
             'ringing': ring.ringing, 'ringing_rms_N': ring.rms, 'ringing_hz': ring.frequency,
             'stale_stamps': counts['stale_stamp'], 'bad_stamps': counts['bad_stamp'],
